@@ -1,0 +1,73 @@
+"""The ``groundgazer`` command line: a thin layer over the library.
+
+Each command lives in its own module with ``register(subparsers)``, which adds
+its parser and sets ``func`` (a callable taking the parsed args and returning
+an exit code).  Library errors become one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from groundgazer import __version__
+from groundgazer.errors import GroundGazerError
+
+# Order is the order of ``groundgazer --help``.
+COMMAND_MODULES = (
+    "demo",
+    "serve",
+    "simulate",
+    "localize",
+    "score",
+    "calibrate",
+    "floor",
+    "check",
+    "bench",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="groundgazer",
+        description="Millimetre planar localization from a ground-facing camera, a chessboard floor and a laser crosshair.",
+    )
+    parser.add_argument("--version", action="version", version=f"groundgazer {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"groundgazer.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"groundgazer.cli.{name}":
+                continue
+            raise
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except GroundGazerError as exc:
+        print(f"groundgazer {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"groundgazer {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""One exception base with a subclass per domain.
+
+"Nothing detected" is a result (a status on the frame), never an exception;
+these are for inputs a user has to fix.
+"""
+
+from __future__ import annotations
+
+
+class GroundGazerError(Exception):
+    """Base of every error GroundGazer raises on purpose; its message is one line for the user."""
+
+
+class FloorMapError(GroundGazerError):
+    """A floor.yaml that is missing, malformed or inconsistent."""
+
+
+class RigError(GroundGazerError):
+    """A rig.yaml that is missing, malformed or lacks a needed section."""
+
+
+class CalibrationError(GroundGazerError):
+    """A calibration that cannot be computed from the given images or points."""
+
+
+class SourceError(GroundGazerError):
+    """A frame source (folder, video, camera) that cannot be opened."""
+
+
+class PoseFileError(GroundGazerError):
+    """A pose or ground-truth CSV that cannot be read."""
