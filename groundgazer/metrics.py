@@ -1,0 +1,236 @@
+"""Scoring estimates against truth (simulator ground truth or hand labels), as the paper's Table I.
+
+Errors (DESIGN.md): e_x = x_est - x_true, e_y likewise, e_theta =
+wrap(theta_est - theta_true).  Per axis: bias = mean(e), MAE = mean|e|, 95th
+and 99th percentile of |e|, max |e|; x and y reported in millimetres, theta
+in degrees.  Coverage = frames with a pose / frames.  Frames are matched by
+frame number; a truth frame without an estimate counts as a frame without a
+pose.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundgazer.floor import FloorMap
+from groundgazer.geometry import wrap_deg
+from groundgazer.poses import Pose
+
+# Table I of the paper (real robot, hand labels): bias, MAE, 95th, 99th, max.
+PAPER_TABLE_I = {
+    "x": (-0.03, 0.92, 2.62, 5.03, 6.44),
+    "y": (0.02, 0.69, 1.89, 3.02, 3.70),
+    "theta": (-0.05, 0.36, 0.87, 1.30, 1.39),
+}
+STAT_NAMES = ("bias", "mae", "p95", "p99", "max")
+
+
+@dataclass(frozen=True)
+class FrameErrors:
+    """Per-frame errors of one estimate against one truth, over the truth's frames.
+
+    Arrays have shape (N,); errors are NaN where the estimate has no pose.
+    ``e_x_m``/``e_y_m`` in metres, ``e_theta_deg`` in degrees.
+    """
+
+    frame: np.ndarray
+    t: np.ndarray
+    e_x_m: np.ndarray
+    e_y_m: np.ndarray
+    e_theta_deg: np.ndarray
+    wrong_square: np.ndarray
+    status: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        n = len(self.frame)
+        for name in ("t", "e_x_m", "e_y_m", "e_theta_deg", "wrong_square"):
+            if getattr(self, name).shape != (n,):
+                raise ValueError(f"FrameErrors.{name}: expected shape ({n},), got {getattr(self, name).shape}")
+        if len(self.status) != n:
+            raise ValueError(f"FrameErrors.status: expected {n} entries, got {len(self.status)}")
+
+    @property
+    def has_pose(self) -> np.ndarray:
+        return np.isfinite(self.e_x_m) & np.isfinite(self.e_y_m) & np.isfinite(self.e_theta_deg)
+
+    @property
+    def position_error_m(self) -> np.ndarray:
+        return np.hypot(self.e_x_m, self.e_y_m)
+
+    def worst(self, count: int = 10) -> list[dict]:
+        """The frames with the largest position error (then heading), as dicts for reports."""
+        order = np.argsort(-np.nan_to_num(self.position_error_m, nan=-1.0), kind="stable")
+        rows = []
+        for index in order[:count]:
+            if not self.has_pose[index]:
+                continue
+            rows.append(
+                {
+                    "frame": int(self.frame[index]),
+                    "t": float(self.t[index]),
+                    "e_x_mm": float(self.e_x_m[index] * 1000),
+                    "e_y_mm": float(self.e_y_m[index] * 1000),
+                    "e_theta_deg": float(self.e_theta_deg[index]),
+                    "wrong_square": bool(self.wrong_square[index]),
+                    "status": self.status[index],
+                }
+            )
+        return rows
+
+
+@dataclass(frozen=True)
+class AxisStats:
+    """bias, MAE, 95th and 99th percentile of |e|, max |e| for one axis (mm or deg); NaN when empty."""
+
+    bias: float
+    mae: float
+    p95: float
+    p99: float
+    max: float
+
+    @classmethod
+    def of(cls, errors: np.ndarray) -> AxisStats:
+        e = errors[np.isfinite(errors)]
+        if e.size == 0:
+            return cls(*(float("nan"),) * 5)
+        a = np.abs(e)
+        return cls(
+            float(np.mean(e)),
+            float(np.mean(a)),
+            float(np.percentile(a, 95)),
+            float(np.percentile(a, 99)),
+            float(np.max(a)),
+        )
+
+    def values(self) -> tuple[float, float, float, float, float]:
+        return (self.bias, self.mae, self.p95, self.p99, self.max)
+
+
+@dataclass(frozen=True)
+class ErrorTable:
+    """The paper's Table I for one estimate: x, y in millimetres, theta in degrees."""
+
+    x_mm: AxisStats
+    y_mm: AxisStats
+    theta_deg: AxisStats
+    n_frames: int
+    n_with_pose: int
+    wrong_squares: int
+
+    @property
+    def coverage(self) -> float:
+        return self.n_with_pose / self.n_frames if self.n_frames else float("nan")
+
+    def rows(self) -> dict[str, AxisStats]:
+        return {"x": self.x_mm, "y": self.y_mm, "theta": self.theta_deg}
+
+    def to_json(self) -> dict:
+        def clean(v: float) -> float | None:
+            return None if not np.isfinite(v) else round(float(v), 6)
+
+        return {
+            "units": {"x": "mm", "y": "mm", "theta": "deg"},
+            "rows": {name: {k: clean(v) for k, v in zip(STAT_NAMES, s.values(), strict=True)} for name, s in self.rows().items()},
+            "n_frames": self.n_frames,
+            "n_with_pose": self.n_with_pose,
+            "coverage": clean(self.coverage),
+            "wrong_squares": self.wrong_squares,
+        }
+
+    def format(self, *, compare_paper: bool = False, title: str | None = None) -> str:
+        """The table as text in the paper's layout; optionally with Table I beside each row."""
+        header = f"{'':8}{'Bias':>8}{'MAE':>8}{'95th':>8}{'99th':>8}{'Max':>8}"
+        if compare_paper:
+            header += "   | paper:" + f"{'Bias':>7}{'MAE':>7}{'95th':>7}{'99th':>7}{'Max':>7}"
+        lines = [title] if title else []
+        lines += ["Errors: x and y in mm, theta in degrees", header, "-" * len(header)]
+        for name, stats in self.rows().items():
+            label = {"x": "x", "y": "y", "theta": "theta"}[name]
+            line = f"{label:8}" + "".join(f"{v:8.2f}" if name != "theta" else f"{v:8.3f}" for v in stats.values())
+            if compare_paper:
+                line += "   |       " + "".join(f"{v:7.2f}" for v in PAPER_TABLE_I[name])
+            lines.append(line)
+        lines.append(
+            f"coverage {self.coverage * 100:.1f}% ({self.n_with_pose}/{self.n_frames} frames with a pose), "
+            f"wrong square: {self.wrong_squares} frame(s)"
+        )
+        return "\n".join(lines)
+
+
+def _square_of(pose: Pose, floor: FloorMap | None) -> tuple[int, int] | None:
+    if pose.square is not None:
+        return pose.square
+    if floor is not None and pose.has_pose:
+        return floor.square_of(np.array([pose.x_m, pose.y_m]))
+    return None
+
+
+def compute_errors(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: FloorMap | None = None) -> FrameErrors:
+    """Match estimates to truth by frame number and compute per-frame errors.
+
+    Truth frames without a true pose are left out.  ``floor`` lets squares be
+    derived from positions where a pose row has no square columns.
+    """
+    by_frame = {pose.frame: pose for pose in estimate}
+    frames, times, ex, ey, et, wrong, status = [], [], [], [], [], [], []
+    for true in truth:
+        if not true.has_pose:
+            continue
+        est = by_frame.get(true.frame)
+        frames.append(true.frame)
+        times.append(true.t)
+        if est is None or not est.has_pose:
+            ex.append(np.nan)
+            ey.append(np.nan)
+            et.append(np.nan)
+            wrong.append(False)
+            status.append(str(est.status) if est is not None else "missing")
+            continue
+        ex.append(est.x_m - true.x_m)
+        ey.append(est.y_m - true.y_m)
+        et.append(wrap_deg(est.theta_deg - true.theta_deg))
+        true_square, est_square = _square_of(true, floor), _square_of(est, floor)
+        wrong.append(true_square is not None and est_square is not None and true_square != est_square)
+        status.append(str(est.status))
+    return FrameErrors(
+        frame=np.asarray(frames, dtype=np.int64),
+        t=np.asarray(times, dtype=np.float64),
+        e_x_m=np.asarray(ex, dtype=np.float64),
+        e_y_m=np.asarray(ey, dtype=np.float64),
+        e_theta_deg=np.asarray(et, dtype=np.float64),
+        wrong_square=np.asarray(wrong, dtype=bool),
+        status=tuple(status),
+    )
+
+
+def table_from_errors(errors: FrameErrors) -> ErrorTable:
+    return ErrorTable(
+        x_mm=AxisStats.of(errors.e_x_m * 1000.0),
+        y_mm=AxisStats.of(errors.e_y_m * 1000.0),
+        theta_deg=AxisStats.of(errors.e_theta_deg),
+        n_frames=len(errors.frame),
+        n_with_pose=int(np.count_nonzero(errors.has_pose)),
+        wrong_squares=int(np.count_nonzero(errors.wrong_square)),
+    )
+
+
+def error_table(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: FloorMap | None = None) -> ErrorTable:
+    """The paper's Table I for ``estimate`` against ``truth``."""
+    return table_from_errors(compute_errors(truth, estimate, floor=floor))
+
+
+def errors_csv_lines(errors: FrameErrors) -> list[str]:
+    """Per-frame errors as CSV lines (header first): frame,t,e_x_mm,e_y_mm,e_theta_deg,wrong_square,status."""
+    lines = ["frame,t,e_x_mm,e_y_mm,e_theta_deg,wrong_square,status\n"]
+    for i in range(len(errors.frame)):
+        def num(v: float, fmt: str) -> str:
+            return "" if not np.isfinite(v) else format(v, fmt)
+
+        lines.append(
+            f"{errors.frame[i]},{errors.t[i]:.6f},{num(errors.e_x_m[i] * 1000, '.4f')},{num(errors.e_y_m[i] * 1000, '.4f')},"
+            f"{num(errors.e_theta_deg[i], '.5f')},{int(errors.wrong_square[i])},{errors.status[i]}\n"
+        )
+    return lines
