@@ -12,12 +12,14 @@ the consumer decides what to drop (see ``server.runner``).  Recorded sources
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import logging
 import queue
 import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -34,12 +36,20 @@ DEFAULT_FOLDER_FPS = 25.0 / 3.0  # the paper's camera: 8.33 frames/s
 
 @dataclass(frozen=True)
 class SourceFrame:
-    """One input frame.  ``image`` is HxWx3 uint8 BGR, or None when unreadable (``error`` says why)."""
+    """One input frame.  ``image`` is HxWx3 uint8 BGR, or None when unreadable (``error`` says why).
+
+    ``encoded``: the frame's original JPEG/PNG bytes when the source had them (pushed
+    frames, the simulator's frame cache), so a consumer can store them without re-encoding.
+    ``restart``: the scene jumped before this frame (a looping drive started over), so motion
+    from earlier frames does not continue into it; a tracker should start afresh.
+    """
 
     index: int
     t: float
     image: np.ndarray | None
     error: str | None = None
+    encoded: bytes | None = field(default=None, repr=False)
+    restart: bool = False
 
 
 def decode_image(data: bytes) -> np.ndarray | None:
@@ -83,7 +93,9 @@ class ImageFolderSource(FrameSource):
         folder = Path(folder)
         if not folder.is_dir():
             raise SourceError(f"{folder}: not a folder")
-        self.paths = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        self.paths = sorted(
+            p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+        )
         if not self.paths:
             raise SourceError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
         self.fps = fps or DEFAULT_FOLDER_FPS
@@ -99,7 +111,9 @@ class ImageFolderSource(FrameSource):
             try:
                 image = decode_image(path.read_bytes())
             except OSError as exc:
-                yield SourceFrame(index, t, None, f"{path.name}: cannot read ({exc.strerror or exc})")
+                yield SourceFrame(
+                    index, t, None, f"{path.name}: cannot read ({exc.strerror or exc})"
+                )
                 continue
             if image is None:
                 yield SourceFrame(index, t, None, f"{path.name}: not a decodable image")
@@ -206,8 +220,121 @@ class CameraSource(FrameSource):
         self._capture.release()
 
 
+class SimFrameCache:
+    """A simulated drive's frames rendered once, in a background thread, into JPEG files.
+
+    The simulator needs ~0.5 s per 1920x1200 frame; a live demo wants 8.33 frames/s.
+    Frames land in ``folder/000123.jpg`` (written atomically, so several processes may
+    share a folder); ``get(k)`` waits until frame ``k`` exists.  The renderer works
+    while at least one source uses the cache (``acquire``/``release``) and resumes where
+    it stopped.  A cached frame has one more JPEG round trip (quality ``quality``) than
+    ``Simulator.render(k)``.
+    """
+
+    _registry: dict[Path, SimFrameCache] = {}
+    _registry_lock = threading.Lock()
+
+    def __init__(self, simulator, folder: Path, *, quality: int = 95):
+        self.simulator = simulator
+        self.folder = Path(folder)
+        self.quality = quality
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.count = len(simulator)
+        self._have = {k for k in range(self.count) if self._path(k).is_file()}
+        self._cond = threading.Condition()
+        self._users = 0
+        self._thread: threading.Thread | None = None
+        self.error: str | None = None
+        self.render_s: list[float] = []  # seconds per rendered frame (for the demo's numbers)
+
+    @classmethod
+    def shared(cls, simulator, folder: Path, *, quality: int = 95) -> SimFrameCache:
+        """The one cache object of ``folder`` in this process, acquired for the caller."""
+        folder = Path(folder).resolve()
+        with cls._registry_lock:
+            cache = cls._registry.get(folder)
+            if cache is None:
+                cache = cls._registry[folder] = cls(simulator, folder, quality=quality)
+        cache.acquire()
+        return cache
+
+    def _path(self, k: int) -> Path:
+        return self.folder / f"{k:06d}.jpg"
+
+    @property
+    def complete(self) -> bool:
+        with self._cond:
+            return len(self._have) == self.count
+
+    @property
+    def rendered(self) -> int:
+        with self._cond:
+            return len(self._have)
+
+    def acquire(self) -> None:
+        with self._cond:
+            self._users += 1
+            if len(self._have) < self.count and (
+                self._thread is None or not self._thread.is_alive()
+            ):
+                self._thread = threading.Thread(
+                    target=self._render_missing, name="gg-sim-cache", daemon=True
+                )
+                self._thread.start()
+
+    def release(self) -> None:
+        with self._cond:
+            self._users = max(0, self._users - 1)
+            self._cond.notify_all()
+
+    def _render_missing(self) -> None:
+        for k in range(self.count):
+            with self._cond:
+                if self._users == 0:
+                    return
+                if k in self._have:
+                    continue
+            try:
+                started = time.perf_counter()
+                image = self.simulator.render(k)
+                ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+                if not ok:
+                    raise SourceError("cannot encode a simulated frame as JPEG")
+                tmp = self.folder / f".{k:06d}.{threading.get_ident()}.tmp"
+                tmp.write_bytes(buffer.tobytes())
+                tmp.replace(self._path(k))
+                self.render_s.append(time.perf_counter() - started)
+            except Exception as exc:  # the simulator failed: tell the waiting readers
+                log.exception("simulator frame %d failed", k)
+                with self._cond:
+                    self.error = f"simulator failed on frame {k}: {exc}"
+                    self._cond.notify_all()
+                return
+            with self._cond:
+                self._have.add(k)
+                self._cond.notify_all()
+
+    def get(self, k: int, *, stop: threading.Event | None = None) -> bytes | None:
+        """JPEG bytes of frame ``k``, waiting for the renderer; None if ``stop`` was set meanwhile."""
+        with self._cond:
+            while k not in self._have:
+                if self.error:
+                    raise SourceError(self.error)
+                if stop is not None and stop.is_set():
+                    return None
+                self._cond.wait(0.2)
+        return self._path(k).read_bytes()
+
+
 class SimulatorSource(FrameSource):
-    """The simulator as a camera: renders frames of a drive, optionally paced in real time, looping."""
+    """The simulator as a camera: frames of a drive, optionally paced in real time, looping.
+
+    With ``cache_dir`` the frames are rendered once into a ``SimFrameCache`` under it
+    (keyed by preset, seed, frame count and configuration) and then replayed at the
+    simulator's fps; until the cache is complete, frames come at render speed.
+    Without it every frame is rendered when it is due (render speed, ~2 frames/s).
+    ``t`` is the drive's clock (index / fps), also while rendering is slower than that.
+    """
 
     def __init__(
         self,
@@ -218,16 +345,36 @@ class SimulatorSource(FrameSource):
         realtime: bool = True,
         loop: bool = True,
         speedup: float = 1.0,
+        cache_dir: str | Path | None = None,
+        jpeg_quality: int = 95,
+        overrides: dict | None = None,
     ):
-        from groundgazer.sim import Simulator, preset as sim_preset
+        from groundgazer.sim import Simulator
+        from groundgazer.sim import preset as sim_preset
+        from groundgazer.sim.presets import with_overrides
 
-        self.simulator = Simulator(sim_preset(preset), seed=seed, frames=frames)
+        if frames <= 0:
+            raise SourceError(f"sim: frames must be > 0, got {frames}")
+        config = sim_preset(preset)
+        if overrides:
+            config = with_overrides(config, **overrides)
+        self.simulator = Simulator(config, seed=seed, frames=frames)
         self.fps = self.simulator.fps
         self.live = realtime
         self.loop = loop
         self.speedup = speedup
-        self.description = f"simulator ({preset}, seed {seed}, {frames} frames{', looping' if loop else ''})"
+        self.description = (
+            f"simulator ({preset}, seed {seed}, {frames} frames{', looping' if loop else ''})"
+        )
         self._stop = threading.Event()
+        self.cache: SimFrameCache | None = None
+        if cache_dir is not None:
+            digest = hashlib.sha1(repr((config, seed, frames, jpeg_quality)).encode()).hexdigest()[
+                :12
+            ]
+            folder = Path(cache_dir) / f"{preset}-seed{seed}-{frames}f-{digest}"
+            self.cache = SimFrameCache.shared(self.simulator, folder, quality=jpeg_quality)
+            self.description += ", cached"
 
     @property
     def rig(self):
@@ -246,18 +393,32 @@ class SimulatorSource(FrameSource):
         assert self.fps is not None
         n = len(self.simulator)
         period = 1.0 / (self.fps * self.speedup)
-        start = time.monotonic()
+        due = time.monotonic()
         index = 0
         while not self._stop.is_set():
-            k = index % n
             if index >= n and not self.loop:
                 return
-            image = self.simulator.render(k)
-            if self.live:
-                delay = start + index * period - time.monotonic()
-                if delay > 0 and self._stop.wait(delay):
+            k = index % n
+            encoded = None
+            if self.cache is not None:
+                encoded = self.cache.get(k, stop=self._stop)
+                if encoded is None:
                     return
-            yield SourceFrame(index, index / self.fps, image)
+                image = decode_image(encoded)
+            else:
+                image = self.simulator.render(k)
+            if self.live:
+                now = time.monotonic()
+                if due > now and self._stop.wait(due - now):
+                    return
+                # Late frames (still rendering) go out at once; the schedule never bursts to catch up.
+                due = max(due, now) + period
+            error = (
+                None if image is not None else f"simulated frame {k}: cached JPEG does not decode"
+            )
+            yield SourceFrame(
+                index, index / self.fps, image, error, encoded, restart=index > 0 and k == 0
+            )
             index += 1
 
     def truth(self, index: int):
@@ -265,7 +426,10 @@ class SimulatorSource(FrameSource):
         return self.simulator.truth(index % len(self.simulator))
 
     def close(self) -> None:
-        self._stop.set()
+        if not self._stop.is_set():
+            self._stop.set()
+            if self.cache is not None:
+                self.cache.release()
 
 
 class PushSource(FrameSource):
@@ -286,9 +450,14 @@ class PushSource(FrameSource):
         self.description = "pushed frames"
         self._closed = False
 
-    def push(self, data: bytes, *, t: float | None = None) -> SourceFrame:
-        """Queue one encoded frame; returns the frame as queued (image None if it did not decode)."""
-        image = decode_image(data)
+    def push(
+        self, data: bytes, *, t: float | None = None, image: np.ndarray | None = None
+    ) -> SourceFrame:
+        """Queue one encoded frame; returns the frame as queued (image None if it did not decode).
+
+        ``image``: the already decoded ``data`` (saves decoding it again)."""
+        if image is None:
+            image = decode_image(data)
         with self._lock:
             if self._closed:
                 raise SourceError("push source is closed")
@@ -299,6 +468,7 @@ class PushSource(FrameSource):
                 t if t is not None else time.monotonic() - self._start,
                 image,
                 None if image is not None else "pushed data is not a decodable image",
+                data if image is not None else None,
             )
             while True:
                 try:
@@ -313,26 +483,26 @@ class PushSource(FrameSource):
         return frame
 
     def frames(self) -> Iterator[SourceFrame]:
+        """Queued frames as they come; ends once closed and drained."""
         while True:
-            frame = self._queue.get()
+            try:
+                frame = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                if self._closed:
+                    return
+                continue
             if frame is None:
                 return
             yield frame
 
     def close(self) -> None:
+        """No more pushes; frames already queued are still delivered (none is dropped)."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-        while True:
-            try:
-                self._queue.put_nowait(None)
-                return
-            except queue.Full:
-                try:
-                    self._queue.get_nowait()
-                except queue.Empty:
-                    pass
+        with contextlib.suppress(queue.Full):
+            self._queue.put_nowait(None)
 
 
 def open_source(
@@ -343,13 +513,28 @@ def open_source(
     sim_seed: int = 0,
     sim_frames: int = 400,
     realtime: bool = True,
+    sim_loop: bool = True,
+    sim_cache_dir: str | Path | None = None,
+    sim_overrides: dict | None = None,
     on_event: Callable[[str, str], None] | None = None,
 ) -> FrameSource:
-    """Open ``sim`` | ``sim:PRESET`` | ``camera:N`` | ``push`` | an image folder | a video file."""
+    """Open ``sim`` | ``sim:PRESET`` | ``camera:N`` | ``push`` | an image folder | a video file.
+
+    ``sim_cache_dir``: render the simulated drive once into a frame cache there (see SimFrameCache);
+    ``sim_overrides``: SimConfig fields to change (e.g. ``{"image_size": (640, 400)}``).
+    """
     spec = spec.strip()
     if spec == "sim" or spec.startswith("sim:"):
         preset = spec.partition(":")[2] or sim_preset
-        return SimulatorSource(preset=preset, seed=sim_seed, frames=sim_frames, realtime=realtime)
+        return SimulatorSource(
+            preset=preset,
+            seed=sim_seed,
+            frames=sim_frames,
+            realtime=realtime,
+            loop=sim_loop,
+            cache_dir=sim_cache_dir,
+            overrides=sim_overrides,
+        )
     if spec.startswith("camera:"):
         number = spec.partition(":")[2]
         if not number.isdigit():
@@ -362,6 +547,10 @@ def open_source(
         return ImageFolderSource(path, fps=fps)
     if path.is_file():
         if path.suffix.lower() in IMAGE_SUFFIXES:
-            raise SourceError(f"{path}: a single image is not a source; give the folder that holds the frames")
+            raise SourceError(
+                f"{path}: a single image is not a source; give the folder that holds the frames"
+            )
         return VideoFileSource(path, fps=fps)
-    raise SourceError(f"{spec}: no such folder or file (sources: sim, camera:N, push, an image folder, a video file)")
+    raise SourceError(
+        f"{spec}: no such folder or file (sources: sim, camera:N, push, an image folder, a video file)"
+    )

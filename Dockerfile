@@ -1,0 +1,33 @@
+# GroundGazer server: docker compose up (see docker-compose.yml and docs/server.md).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY groundgazer ./groundgazer
+COPY labeler ./labeler
+COPY server ./server
+COPY static ./static
+RUN pip install . \
+    && useradd --create-home --uid 1000 groundgazer \
+    && mkdir -p /data && chown groundgazer /data
+
+# static/ is not package data: run from the source tree so the server finds /app/static.
+ENV PYTHONPATH=/app \
+    GG_HOST=0.0.0.0 \
+    GG_DATA_DIR=/data \
+    GG_PORT=8000 \
+    GG_VISER_PORT=8081
+
+USER groundgazer
+VOLUME ["/data"]
+EXPOSE 8000 8081
+
+HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
+    CMD python -c "import json, urllib.request; assert json.load(urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4))['status'] == 'ok'"
+
+CMD ["groundgazer", "serve"]

@@ -1,0 +1,292 @@
+"""Server benchmark: pose storage rate, WebSocket fan-out latency, history queries over 1M poses.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/server_bench.py [--poses 1000000] [--clients 50] [--rate 30] [--seconds 10]
+
+1. Poses stored per second: the recorder's batched inserts (what a run does), and
+   ``crud.insert_poses`` in 10k batches (how the million poses of 3. are loaded).
+2. Fan-out: uvicorn in-process on 127.0.0.1, ``--clients`` WebSocket clients
+   (``websockets`` asyncio client) on ``/ws/poses?run=ID``, poses published from a
+   worker thread at ``--rate`` Hz for ``--seconds``; latency = receive time - publish
+   time (same clock); lost = published - received per client.
+3. History: ``--poses`` poses in one run (beside a second run), then time windows of
+   60 s (limit 1000, with the total count) through ``crud.query_poses`` and over HTTP.
+Prints one table; the lead copies it into docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import random
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+from sqlmodel import Session
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from groundgazer.poses import Pose, PoseStatus  # noqa: E402
+from server import crud  # noqa: E402
+from server.db import create_db_engine, init_db  # noqa: E402
+from server.recorder import Recorder  # noqa: E402
+from server.testing import ServerThread, fake_app  # noqa: E402
+
+RATE_HZ_DEFAULT = 30.0
+
+
+def synthetic_poses(count: int, *, rate_hz: float = RATE_HZ_DEFAULT, start: int = 0) -> list[Pose]:
+    return [
+        Pose(
+            k,
+            k / rate_hz,
+            1.0 + 1e-4 * k,
+            2.0,
+            float((k * 0.1) % 360 - 180),
+            PoseStatus.TRACKED,
+            True,
+            (6, 12),
+        )
+        for k in range(start, start + count)
+    ]
+
+
+def bench_storage(data_dir: Path, *, count: int) -> dict[str, float]:
+    engine = create_db_engine(data_dir / "storage.db")
+    init_db(engine)
+    with Session(engine) as session:
+        run_id = crud.create_run(session, source="bench").id
+    poses = synthetic_poses(count)
+    recorder = Recorder(engine, flush_interval_s=0.5)
+    recorder.start()
+    started = time.perf_counter()
+    for pose in poses:
+        recorder.add_pose(run_id, pose)
+    recorder.stop()  # the last flush
+    recorder_rate = count / (time.perf_counter() - started)
+    engine.dispose()
+    return {"recorder_poses_per_s": recorder_rate}
+
+
+def load_million(data_dir: Path, *, count: int) -> tuple[Path, int, float]:
+    db_path = data_dir / "groundgazer.db"
+    engine = create_db_engine(db_path)
+    init_db(engine)
+    with Session(engine) as session:
+        other = crud.create_run(session, source="other", status="stopped").id
+        crud.insert_poses(session, run_id=other, poses=synthetic_poses(50_000))
+        run_id = crud.create_run(session, source="bench", status="stopped").id
+    started = time.perf_counter()
+    batch = 10_000
+    with Session(engine) as session:
+        for first in range(0, count, batch):
+            crud.insert_poses(
+                session,
+                run_id=run_id,
+                poses=synthetic_poses(min(batch, count - first), start=first),
+            )
+    rate = count / (time.perf_counter() - started)
+    engine.dispose()
+    return db_path, run_id, rate
+
+
+def bench_history(
+    data_dir: Path, run_id: int, *, count: int, url: str | None, windows: int = 30
+) -> dict[str, float]:
+    engine = create_db_engine(data_dir / "groundgazer.db")
+    span_s = count / RATE_HZ_DEFAULT
+    rng = random.Random(0)
+    starts = [rng.uniform(0, span_s - 60) for _ in range(windows)]
+    crud_ms = []
+    with Session(engine) as session:
+        crud.query_pose_dicts(session, run_id=run_id, start=0, end=60)  # warm the cache
+        for start in starts:
+            t0 = time.perf_counter()
+            rows, total = crud.query_pose_dicts(
+                session, run_id=run_id, start=start, end=start + 60, limit=1000
+            )
+            crud_ms.append((time.perf_counter() - t0) * 1000)
+            assert len(rows) == 1000 and total >= 1799, (len(rows), total)
+        t0 = time.perf_counter()
+        _, total = crud.query_pose_dicts(session, run_id=run_id, limit=1000)
+        whole_ms = (time.perf_counter() - t0) * 1000
+        assert total == count
+    engine.dispose()
+    result = {
+        "query_crud_p50_ms": statistics.median(crud_ms),
+        "query_crud_max_ms": max(crud_ms),
+        "query_whole_run_ms": whole_ms,
+    }
+    if url is not None:
+        http_ms = []
+        with httpx.Client(base_url=url) as client:
+            client.get(f"/api/runs/{run_id}/poses", params={"start": 0, "end": 60})
+            for start in starts:
+                t0 = time.perf_counter()
+                response = client.get(
+                    f"/api/runs/{run_id}/poses", params={"start": start, "end": start + 60}
+                )
+                http_ms.append((time.perf_counter() - t0) * 1000)
+                assert response.status_code == 200 and len(response.json()["data"]) == 1000
+        result |= {
+            "query_http_p50_ms": statistics.median(http_ms),
+            "query_http_max_ms": max(http_ms),
+        }
+    return result
+
+
+async def _clients(
+    port: int, run_id: int, *, clients: int, expected: int, ready: threading.Event, timeout_s: float
+):
+    from websockets.asyncio.client import connect
+
+    latencies: list[list[float]] = [[] for _ in range(clients)]
+
+    async def one(index: int, sockets_open: list) -> None:
+        async with connect(f"ws://127.0.0.1:{port}/ws/poses?run={run_id}", max_queue=None) as ws:
+            sockets_open.append(ws)
+            if len(sockets_open) == clients:
+                ready.set()
+            deadline = time.monotonic() + timeout_s
+            while len(latencies[index]) < expected and time.monotonic() < deadline:
+                try:
+                    raw = await asyncio.wait_for(
+                        ws.recv(), timeout=max(0.1, deadline - time.monotonic())
+                    )
+                except TimeoutError:
+                    break
+                message = json.loads(raw)
+                if message["type"] == "pose":
+                    latencies[index].append(time.perf_counter() - message["sent"])
+
+    sockets_open: list = []
+    await asyncio.gather(*(one(i, sockets_open) for i in range(clients)))
+    return latencies
+
+
+def bench_fanout(
+    app, server: ServerThread, run_id: int, *, clients: int, rate_hz: float, seconds: float
+) -> dict[str, float]:
+    expected = int(rate_hz * seconds)
+    ready = threading.Event()
+    result: dict = {}
+
+    def run_clients() -> None:
+        result["latencies"] = asyncio.run(
+            _clients(
+                server.port,
+                run_id,
+                clients=clients,
+                expected=expected,
+                ready=ready,
+                timeout_s=seconds + 30,
+            )
+        )
+
+    thread = threading.Thread(target=run_clients)
+    thread.start()
+    if not ready.wait(60):
+        raise RuntimeError("clients did not connect")
+    time.sleep(0.5)  # the last subscriptions settle
+    hub = app.state.hub
+    period = 1.0 / rate_hz
+    t_next = time.perf_counter()
+    for k in range(expected):
+        t_next += period
+        time.sleep(max(0.0, t_next - time.perf_counter()))
+        hub.publish(
+            {
+                "type": "pose",
+                "run_id": run_id,
+                **synthetic_poses(1, start=k)[0].to_json(),
+                "sent": time.perf_counter(),
+            }
+        )
+    thread.join()
+    latencies = result["latencies"]
+    received = [len(x) for x in latencies]
+    all_ms = np.concatenate([np.array(x) for x in latencies]) * 1000
+    return {
+        "fanout_clients": clients,
+        "fanout_published": expected,
+        "fanout_lost_total": int(sum(expected - r for r in received)),
+        "fanout_p50_ms": float(np.percentile(all_ms, 50)),
+        "fanout_p99_ms": float(np.percentile(all_ms, 99)),
+        "fanout_max_ms": float(all_ms.max()),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--poses", type=int, default=1_000_000, help="poses in the history run")
+    parser.add_argument(
+        "--store", type=int, default=200_000, help="poses for the recorder's storage rate"
+    )
+    parser.add_argument("--clients", type=int, default=50)
+    parser.add_argument("--rate", type=float, default=30.0, help="published poses per second")
+    parser.add_argument("--seconds", type=float, default=10.0)
+    args = parser.parse_args()
+
+    rows: list[tuple[str, str]] = []
+    with tempfile.TemporaryDirectory(prefix="gg-bench-") as tmp:
+        data_dir = Path(tmp)
+        storage = bench_storage(data_dir, count=args.store)
+        rows.append(
+            (
+                f"recorder: poses stored per second ({args.store:,} poses)",
+                f"{storage['recorder_poses_per_s']:,.0f}",
+            )
+        )
+        _, run_id, load_rate = load_million(data_dir, count=args.poses)
+        rows.append(
+            (
+                f"crud.insert_poses: poses per second ({args.poses:,} in 10k batches)",
+                f"{load_rate:,.0f}",
+            )
+        )
+
+        app = fake_app(data_dir, ws_queue_size=256)
+        server = ServerThread(app)
+        with server as url:
+            fan = bench_fanout(
+                app, server, run_id, clients=args.clients, rate_hz=args.rate, seconds=args.seconds
+            )
+            history = bench_history(data_dir, run_id, count=args.poses, url=url)
+        rows += [
+            (
+                f"fan-out: {fan['fanout_clients']} WS clients x {fan['fanout_published']} poses at {args.rate:g}/s: lost",
+                f"{fan['fanout_lost_total']}",
+            ),
+            (
+                "fan-out latency p50 / p99 / max (ms)",
+                f"{fan['fanout_p50_ms']:.2f} / {fan['fanout_p99_ms']:.2f} / {fan['fanout_max_ms']:.2f}",
+            ),
+            (
+                f"history: 60 s window of {args.poses:,} poses, crud p50 / max (ms)",
+                f"{history['query_crud_p50_ms']:.1f} / {history['query_crud_max_ms']:.1f}",
+            ),
+            (
+                "history: same over HTTP p50 / max (ms)",
+                f"{history['query_http_p50_ms']:.1f} / {history['query_http_max_ms']:.1f}",
+            ),
+            (
+                "history: first page of the whole run + count (ms)",
+                f"{history['query_whole_run_ms']:.1f}",
+            ),
+        ]
+    width = max(len(name) for name, _ in rows)
+    print(f"{'measure'.ljust(width)} | value")
+    print(f"{'-' * width}-|------")
+    for name, value in rows:
+        print(f"{name.ljust(width)} | {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,392 @@
+"""One running run: the reader and worker threads around a source and a localizer.
+
+Data flow: source -> (live sources: reader thread -> ``LatestFrame`` mailbox that
+keeps only the newest frame and counts the ones it replaced) -> worker thread
+(``localizer.process``, off the event loop; OpenCV releases the GIL) -> recorder
+(database, batched), hub (WebSocket clients), listeners (e.g. the viser scene),
+frame keeper (JPEGs on disk), live view (latest frame + result for ``live.jpg``).
+
+Recorded sources (folder, video, non-paced simulator) are iterated by the worker
+directly: every frame is processed, and the run finishes at the end.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+
+from groundgazer.floor import FloorMap
+from groundgazer.poses import Pose, PoseStatus
+from groundgazer.rig import Rig
+from groundgazer.sources import FrameSource, SourceFrame
+from server.keeper import FrameKeeper
+from server.live import LiveHub
+from server.models import LiveStats, RunStatus, utc_now
+from server.recorder import Recorder
+
+log = logging.getLogger(__name__)
+
+MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
+
+
+class LocalizerLike(Protocol):
+    """What the run needs of ``groundgazer.localize.Localizer``."""
+
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> Any: ...
+
+
+Listener = Callable[[dict], None]
+
+
+class LatestFrame:
+    """A one-slot mailbox between a live source's reader thread and the worker: a new frame
+    replaces an unconsumed one (counted in ``dropped``), so memory and latency stay bounded."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._frame: SourceFrame | None = None
+        self._closed = False
+        self.error: BaseException | None = None
+        self.dropped = 0
+
+    def put(self, frame: SourceFrame) -> None:
+        with self._cond:
+            if self._frame is not None:
+                self.dropped += 1
+            self._frame = frame
+            self._cond.notify()
+
+    def close(self, error: BaseException | None = None) -> None:
+        with self._cond:
+            self._closed = True
+            self.error = self.error or error
+            self._cond.notify_all()
+
+    def get(self) -> SourceFrame | None:
+        """The newest frame, waiting for one; None once closed and empty."""
+        with self._cond:
+            while self._frame is None and not self._closed:
+                self._cond.wait()
+            frame, self._frame = self._frame, None
+            return frame
+
+
+@dataclass
+class RunCounters:
+    frames: int = 0
+    poses: int = 0
+    unreadable: int = 0
+    errors: int = 0
+    latencies_ms: deque = field(default_factory=lambda: deque(maxlen=100))
+    finished_at: deque = field(
+        default_factory=lambda: deque(maxlen=100)
+    )  # time.monotonic() per frame
+    last_frame: int | None = None
+    last_status: str | None = None
+
+
+def pose_message(run_id: int, pose: Pose) -> dict:
+    """The WebSocket message of one pose: the CSV fields, ``run_id`` and ``type`` 'pose'."""
+    return {"type": "pose", "run_id": run_id, **pose.to_json()}
+
+
+class ActiveRun:
+    """Threads and live state of one run.  Created and stopped by ``RunManager``."""
+
+    def __init__(
+        self,
+        *,
+        run_id: int,
+        source: FrameSource,
+        localizer: LocalizerLike,
+        make_localizer: Callable[[], LocalizerLike],
+        rig: Rig,
+        floor: FloorMap,
+        recorder: Recorder,
+        hub: LiveHub,
+        keeper: FrameKeeper,
+        listeners: list[Listener],
+        on_end: Callable[[ActiveRun, RunStatus, str | None], None],
+    ):
+        self.run_id = run_id
+        self.source = source
+        self.localizer = localizer
+        self.make_localizer = make_localizer
+        self.rig = rig
+        self.floor = floor
+        self.recorder = recorder
+        self.hub = hub
+        self.keeper = keeper
+        self.listeners = listeners
+        self.on_end = on_end
+        self.counters = RunCounters()
+        self.mailbox = LatestFrame() if source.live else None
+        self.anchored_at_frame: int | None = None
+        self._stop = threading.Event()
+        self._latest_lock = threading.Lock()
+        self._latest: tuple[np.ndarray, Any] | None = (
+            None  # (image, FrameResult) of the newest frame
+        )
+        self._latest_seq = 0
+        self._jpeg: tuple[int, float, bytes] | None = None  # (seq, monotonic time, bytes)
+        self._jpeg_lock = threading.Lock()
+        self._reader: threading.Thread | None = None
+        self._worker = threading.Thread(target=self._work, name=f"gg-run-{run_id}", daemon=True)
+        self.started_monotonic = time.monotonic()
+
+    # --- control --------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        if self.mailbox is not None:
+            self._reader = threading.Thread(
+                target=self._read, name=f"gg-read-{self.run_id}", daemon=True
+            )
+            self._reader.start()
+        self._worker.start()
+
+    def request_stop(self) -> None:
+        """Ask the threads to end after the current frame (the source is closed to unblock reads)."""
+        self._stop.set()
+        try:
+            self.source.close()
+        except Exception:  # closing must not fail the stop
+            log.exception("run %d: closing the source failed", self.run_id)
+        if self.mailbox is not None:
+            self.mailbox.close()
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait for the worker to end (it reports the run's end itself); True if it did."""
+        self._worker.join(timeout)
+        if self._reader is not None:
+            self._reader.join(0 if self._worker.is_alive() else timeout)
+        return not self._worker.is_alive()
+
+    @property
+    def alive(self) -> bool:
+        return self._worker.is_alive()
+
+    # --- threads --------------------------------------------------------------------------------
+
+    def _read(self) -> None:
+        assert self.mailbox is not None
+        try:
+            for frame in self.source.frames():
+                self.mailbox.put(frame)
+                if self._stop.is_set():
+                    break
+        except BaseException as exc:
+            log.exception("run %d: the source failed", self.run_id)
+            self.mailbox.close(exc)
+            return
+        self.mailbox.close()
+
+    def _frames(self) -> Iterator[SourceFrame]:
+        if self.mailbox is None:
+            yield from self.source.frames()
+            return
+        while (frame := self.mailbox.get()) is not None:
+            yield frame
+        if self.mailbox.error is not None and not self._stop.is_set():
+            raise self.mailbox.error
+
+    def _work(self) -> None:
+        status, error = RunStatus.FINISHED, None
+        try:
+            for frame in self._frames():
+                if self._stop.is_set():
+                    break
+                self._process(frame)
+            if self._stop.is_set():
+                status = RunStatus.STOPPED
+        except Exception as exc:
+            log.exception("run %d failed", self.run_id)
+            status, error = RunStatus.FAILED, f"{type(exc).__name__}: {exc}"
+        finally:
+            try:
+                self.source.close()
+            except Exception:
+                log.exception("run %d: closing the source failed", self.run_id)
+            self._update_counts()
+            self.on_end(self, status, error)
+
+    def _process(self, frame: SourceFrame) -> None:
+        counters = self.counters
+        if frame.restart:  # the drive started over: tracking from the previous frame would mislead
+            self.localizer = self.make_localizer()
+        started = time.perf_counter()
+        try:
+            result = self.localizer.process(frame.image, t=frame.t, frame=frame.index)
+            pose: Pose = result.pose
+            counters.errors = 0
+        except Exception as exc:
+            counters.errors += 1
+            log.exception("run %d: localizer failed on frame %d", self.run_id, frame.index)
+            if counters.errors == 1:
+                self._event(
+                    "localizer_error",
+                    f"frame {frame.index}: {type(exc).__name__}: {exc}",
+                    frame.index,
+                )
+            if counters.errors >= MAX_CONSECUTIVE_LOCALIZER_ERRORS:
+                raise
+            result = None
+            pose = Pose(frame.index, frame.t, None, None, None, PoseStatus.LOST, anchored=False)
+        latency_ms = (time.perf_counter() - started) * 1000
+        if frame.image is None:
+            pose = Pose(
+                frame.index, frame.t, None, None, None, PoseStatus.UNREADABLE, pose.anchored
+            )
+            counters.unreadable += 1
+        counters.frames += 1
+        counters.poses += pose.has_pose
+        counters.latencies_ms.append(latency_ms)
+        counters.finished_at.append(time.monotonic())
+        counters.last_frame, counters.last_status = pose.frame, str(pose.status)
+
+        self.recorder.add_pose(self.run_id, pose)
+        correction = getattr(result, "anchor_correction", None)
+        anchored_now = correction is not None
+        if anchored_now:
+            self._reanchor(pose.frame, correction)
+        reason = self.keeper.reason(frame, pose, anchored_now=anchored_now)
+        if reason is not None:
+            record = self.keeper.keep(frame, reason=reason)
+            if record is not None:
+                self.recorder.add_frame_record(record)
+        if frame.image is not None and result is not None:
+            with self._latest_lock:
+                self._latest = (frame.image, result)
+                self._latest_seq += 1
+        self._emit(pose_message(self.run_id, pose))
+        self._update_counts()
+
+    def _reanchor(self, frame: int, correction) -> None:
+        """The localizer anchored at ``frame``: revise the stored unanchored poses before it
+        (after a restart only those since the restart are unanchored) and announce it."""
+        self.recorder.revise(self.run_id, correction, before_frame=frame, floor=self.floor)
+        if self.anchored_at_frame is None:
+            self.anchored_at_frame = frame
+            self.recorder.update_run(self.run_id, anchored_at_frame=frame)
+        tx, ty = correction.translation_m
+        message = (
+            f"anchored to a marker at frame {frame}; unanchored poses before it corrected by "
+            f"({tx:.4f}, {ty:.4f}) m, {correction.angle_deg:.2f} deg"
+        )
+        self._event("reanchored", message, frame)
+        self._emit(
+            {
+                "type": "reanchor",
+                "run_id": self.run_id,
+                "frame": frame,
+                "translation_m": [float(tx), float(ty)],
+                "angle_deg": float(correction.angle_deg),
+            }
+        )
+
+    def source_event(self, kind: str, message: str) -> None:
+        """Called by the source (e.g. camera disconnected / reconnected), from its thread."""
+        self._event(kind, message, self.counters.last_frame)
+
+    def _event(self, kind: str, message: str, frame: int | None) -> None:
+        self.recorder.add_event(self.run_id, kind, message, frame=frame)
+        self._emit(
+            {
+                "type": "event",
+                "run_id": self.run_id,
+                "kind": kind,
+                "message": message,
+                "frame": frame,
+            }
+        )
+
+    def _emit(self, message: dict) -> None:
+        self.hub.publish(message)
+        for listener in list(self.listeners):
+            try:
+                listener(message)
+            except Exception:
+                log.exception("run %d: a live listener failed; removing it", self.run_id)
+                if listener in self.listeners:
+                    self.listeners.remove(listener)
+
+    def _update_counts(self) -> None:
+        self.recorder.update_run(self.run_id, **self.counts())
+
+    # --- live state -----------------------------------------------------------------------------
+
+    @property
+    def dropped(self) -> int:
+        return (self.mailbox.dropped if self.mailbox is not None else 0) + int(
+            getattr(self.source, "dropped", 0)
+        )
+
+    def counts(self) -> dict[str, int]:
+        c = self.counters
+        return {
+            "frames": c.frames,
+            "poses": c.poses,
+            "dropped": self.dropped,
+            "unreadable": c.unreadable,
+            "kept_frames": self.keeper.kept,
+        }
+
+    def stats(self, *, ws_clients: int = 0, window_s: float = 30.0, frames: int = 20) -> LiveStats:
+        """Frames/s over the last ``frames`` frames finished within ``window_s``; latency over the last 30."""
+        c = self.counters
+        now = time.monotonic()
+        recent = [t for t in list(c.finished_at)[-frames:] if now - t <= window_s]
+        fps = (
+            (len(recent) - 1) / (recent[-1] - recent[0])
+            if len(recent) >= 2 and recent[-1] > recent[0]
+            else 0.0
+        )
+        latencies = np.array(list(c.latencies_ms)[-30:], dtype=np.float64)
+        return LiveStats(
+            frames_per_s=round(fps, 3),
+            latency_ms=round(float(latencies.mean()), 3) if latencies.size else 0.0,
+            latency_p95_ms=round(float(np.percentile(latencies, 95)), 3) if latencies.size else 0.0,
+            dropped=self.dropped,
+            last_frame=c.last_frame,
+            last_status=c.last_status,
+            ws_clients=ws_clients,
+        )
+
+    def live_jpeg(self, *, max_hz: float, width: int, draw: Callable | None) -> bytes | None:
+        """The newest frame with the detection overlay as JPEG; re-encoded at most ``max_hz`` times
+        per second (otherwise the cached bytes).  None before the first frame."""
+        with self._jpeg_lock:
+            now = time.monotonic()
+            with self._latest_lock:
+                latest, seq = self._latest, self._latest_seq
+            if self._jpeg is not None and (
+                self._jpeg[0] == seq or now - self._jpeg[1] < 1.0 / max_hz
+            ):
+                return self._jpeg[2]
+            if latest is None:
+                return None
+            image, result = latest
+            if draw is not None:
+                try:
+                    image = draw(image, result, self.rig)
+                except Exception:
+                    log.exception("run %d: drawing the overlay failed", self.run_id)
+            if width and image.shape[1] > width:
+                height = round(image.shape[0] * width / image.shape[1])
+                image = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+            ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            if not ok:
+                return None
+            self._jpeg = (seq, now, buffer.tobytes())
+            return self._jpeg[2]
+
+
+def finish_fields(status: RunStatus, error: str | None) -> dict:
+    return {"status": str(status), "stopped_at": utc_now(), "error": error}

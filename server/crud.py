@@ -1,0 +1,425 @@
+"""Query functions over the server's tables: keyword-only, no HTTP (tests call them directly).
+
+Functions return table objects or plain values and raise nothing HTTP-ish;
+"not found" is ``None``.  Pose rows convert to and from ``groundgazer.poses.Pose``
+(``pose_from_row`` / ``pose_values``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Sequence
+from datetime import datetime
+
+import numpy as np
+from sqlalchemy import delete, func, update
+from sqlmodel import Session, SQLModel, col, select
+
+from groundgazer.floor import FloorMap
+from groundgazer.geometry import SE2, wrap_deg
+from groundgazer.poses import Pose, PoseStatus
+from server.models import (
+    FrameRecord,
+    PosePublic,
+    PoseRow,
+    Run,
+    RunEvent,
+    RunStatus,
+    utc_now,
+)
+
+MAX_POSE_LIMIT = 100_000
+
+# --- runs ---------------------------------------------------------------------------------------
+
+
+def create_run(
+    session: Session,
+    *,
+    source: str,
+    name: str = "",
+    description: str = "",
+    source_fps: float | None = None,
+    status: RunStatus = RunStatus.RUNNING,
+) -> Run:
+    """Insert a new run (status running by default) and return it with its id."""
+    run = Run(
+        source=source, name=name, description=description, source_fps=source_fps, status=status
+    )
+    session.add(run)
+    session.commit()
+    session.refresh(run)
+    return run
+
+
+def get_run(session: Session, *, run_id: int) -> Run | None:
+    return session.get(Run, run_id)
+
+
+def list_runs(
+    session: Session, *, status: str | None = None, limit: int = 100, offset: int = 0
+) -> tuple[list[Run], int]:
+    """Runs newest first, and how many match in all."""
+    query = select(Run)
+    count_query = select(func.count()).select_from(Run)
+    if status is not None:
+        query = query.where(Run.status == status)
+        count_query = count_query.where(Run.status == status)
+    runs = session.exec(query.order_by(col(Run.id).desc()).offset(offset).limit(limit)).all()
+    return list(runs), int(session.exec(count_query).one())
+
+
+def update_run(session: Session, *, run_id: int, **fields) -> Run | None:
+    """Set the given columns of one run; returns the updated run (None if it does not exist)."""
+    run = session.get(Run, run_id)
+    if run is None:
+        return None
+    for key, value in fields.items():
+        if key not in Run.model_fields:
+            raise ValueError(f"run has no field {key!r}")
+        setattr(run, key, value)
+    session.add(run)
+    session.commit()
+    session.refresh(run)
+    return run
+
+
+def mark_interrupted_runs(
+    session: Session, *, message: str = "the server stopped while this run was running"
+) -> list[int]:
+    """Runs left 'running' by a crash become 'interrupted' (with an event each); returns their ids."""
+    ids = [
+        i
+        for i in session.exec(select(Run.id).where(Run.status == RunStatus.RUNNING)).all()
+        if i is not None
+    ]
+    now = utc_now()
+    for run_id in ids:
+        run = session.get(Run, run_id)
+        assert run is not None
+        run.status = RunStatus.INTERRUPTED
+        run.stopped_at = now
+        run.error = message
+        session.add(run)
+        session.add(RunEvent(run_id=run_id, kind="interrupted", message=message, at=now))
+    session.commit()
+    return [int(i) for i in ids]
+
+
+def delete_run_rows(session: Session, *, run_id: int) -> bool:
+    """Delete a run and every row that references it (any table with a ``run_id`` column, so the
+    labeler's tables too).  Returns False if the run did not exist."""
+    if session.get(Run, run_id) is None:
+        return False
+    for table in reversed(SQLModel.metadata.sorted_tables):
+        if table.name != Run.__tablename__ and "run_id" in table.columns:
+            session.execute(delete(table).where(table.columns["run_id"] == run_id))
+    session.execute(delete(Run).where(col(Run.id) == run_id))
+    session.commit()
+    return True
+
+
+# --- poses --------------------------------------------------------------------------------------
+
+
+def pose_values(run_id: int, pose: Pose) -> dict:
+    """Column values of one pose row."""
+    return {
+        "run_id": run_id,
+        "frame": pose.frame,
+        "t": pose.t,
+        "x_m": pose.x_m,
+        "y_m": pose.y_m,
+        "theta_deg": pose.theta_deg,
+        "status": str(pose.status),
+        "anchored": pose.anchored,
+        "square_i": None if pose.square is None else pose.square[0],
+        "square_j": None if pose.square is None else pose.square[1],
+    }
+
+
+def pose_from_row(row: PoseRow) -> Pose:
+    square = None if row.square_i is None or row.square_j is None else (row.square_i, row.square_j)
+    return Pose(
+        row.frame,
+        row.t,
+        row.x_m,
+        row.y_m,
+        row.theta_deg,
+        PoseStatus(row.status),
+        bool(row.anchored),
+        square,
+    )
+
+
+_POSE_TABLE = SQLModel.metadata.tables[PoseRow.__tablename__]  # the Core table (bulk paths)
+POSE_COLUMNS = (
+    "run_id",
+    "frame",
+    "t",
+    "x_m",
+    "y_m",
+    "theta_deg",
+    "status",
+    "anchored",
+    "square_i",
+    "square_j",
+)
+_INSERT_POSES_SQL = (
+    f"INSERT INTO pose ({', '.join(POSE_COLUMNS)}) VALUES ({', '.join('?' * len(POSE_COLUMNS))})"
+)
+
+
+def insert_poses(
+    session: Session, *, run_id: int, poses: Sequence[Pose], commit: bool = True
+) -> int:
+    """Bulk-insert pose rows (one driver-level executemany: the ORM's bulk path is 2-3x slower);
+    returns how many."""
+    if not poses:
+        return 0
+    rows = [
+        (
+            run_id,
+            pose.frame,
+            pose.t,
+            pose.x_m,
+            pose.y_m,
+            pose.theta_deg,
+            str(pose.status),
+            bool(pose.anchored),
+            None if pose.square is None else pose.square[0],
+            None if pose.square is None else pose.square[1],
+        )
+        for pose in poses
+    ]
+    session.connection().exec_driver_sql(_INSERT_POSES_SQL, rows)
+    if commit:
+        session.commit()
+    return len(rows)
+
+
+def revise_unanchored_poses(
+    session: Session,
+    *,
+    run_id: int,
+    T_world_start: SE2,
+    before_frame: int,
+    floor: FloorMap | None = None,
+    commit: bool = True,
+) -> int:
+    """Apply the anchor correction to the run's stored unanchored poses before ``before_frame``.
+
+    Positions map start frame -> W (``T_world_start.apply``), headings turn by its angle, the rows
+    become anchored and get their square from the floor map.  Returns how many rows changed.
+    """
+    rows = session.exec(
+        select(PoseRow).where(
+            PoseRow.run_id == run_id,
+            col(PoseRow.frame) < before_frame,
+            col(PoseRow.anchored).is_(False),
+        )
+    ).all()
+    changes = []
+    for row in rows:
+        values: dict = {"b_run_id": run_id, "b_frame": row.frame, "anchored": True}
+        if row.x_m is not None and row.y_m is not None:
+            x_m, y_m = T_world_start.apply(np.array([[row.x_m, row.y_m]]))[0]
+            values["x_m"], values["y_m"] = float(x_m), float(y_m)
+            square = None
+            if floor is not None:
+                i, j = floor.square_of(np.array([x_m, y_m]))
+                square = (i, j) if floor.contains_square(i, j) else None
+            values["square_i"], values["square_j"] = (None, None) if square is None else square
+        else:
+            values.update(x_m=row.x_m, y_m=row.y_m, square_i=row.square_i, square_j=row.square_j)
+        values["theta_deg"] = (
+            None
+            if row.theta_deg is None
+            else float(wrap_deg(row.theta_deg + T_world_start.angle_deg))
+        )
+        changes.append(values)
+    if changes:
+        from sqlalchemy import bindparam
+
+        statement = (
+            update(_POSE_TABLE)
+            .where(
+                _POSE_TABLE.c.run_id == bindparam("b_run_id"),
+                _POSE_TABLE.c.frame == bindparam("b_frame"),
+            )
+            .values(
+                x_m=bindparam("x_m"),
+                y_m=bindparam("y_m"),
+                theta_deg=bindparam("theta_deg"),
+                anchored=bindparam("anchored"),
+                square_i=bindparam("square_i"),
+                square_j=bindparam("square_j"),
+            )
+        )
+        session.connection().execute(statement, changes)
+    if commit:
+        session.commit()
+    return len(changes)
+
+
+def _pose_filter(query, *, run_id: int, start: float | None, end: float | None):
+    query = query.where(PoseRow.run_id == run_id)
+    if start is not None:
+        query = query.where(col(PoseRow.t) >= start)
+    if end is not None:
+        query = query.where(col(PoseRow.t) <= end)
+    return query
+
+
+def query_pose_dicts(
+    session: Session,
+    *,
+    run_id: int,
+    start: float | None = None,
+    end: float | None = None,
+    limit: int = 1000,
+    offset: int = 0,
+) -> tuple[list[dict], int]:
+    """Like ``query_poses`` but plain dicts with the CSV fields (no ORM objects: the fast path
+    the HTTP route uses)."""
+    if limit < 0 or offset < 0:
+        raise ValueError(f"limit and offset must be >= 0, got limit={limit}, offset={offset}")
+    where: list[str] = ["run_id = ?"]
+    params: list[int | float] = [run_id]
+    if start is not None:
+        where.append("t >= ?")
+        params.append(start)
+    if end is not None:
+        where.append("t <= ?")
+        params.append(end)
+    condition = " AND ".join(where)
+    names = POSE_COLUMNS[1:]
+    connection = session.connection()
+    # Plain SQL on the driver: the index (run_id, t, frame) answers both; fetchall beats row-by-row.
+    rows = connection.exec_driver_sql(
+        f"SELECT {', '.join(names)} FROM pose WHERE {condition} ORDER BY t, frame LIMIT ? OFFSET ?",
+        (*params, min(limit, MAX_POSE_LIMIT), offset),
+    ).fetchall()
+    count = connection.exec_driver_sql(
+        f"SELECT count(*) FROM pose WHERE {condition}", tuple(params)
+    ).scalar()
+    result = [dict(zip(names, row, strict=True)) for row in rows]
+    for row in result:
+        row["anchored"] = bool(row["anchored"])
+    return result, int(count or 0)
+
+
+def query_poses(
+    session: Session,
+    *,
+    run_id: int,
+    start: float | None = None,
+    end: float | None = None,
+    limit: int = 1000,
+    offset: int = 0,
+) -> tuple[list[PosePublic], int]:
+    """One page of a run's poses with ``start <= t <= end`` (seconds, either bound optional), in time
+    order, and how many match in all.  ``limit`` is capped at ``MAX_POSE_LIMIT``."""
+    rows, count = query_pose_dicts(
+        session, run_id=run_id, start=start, end=end, limit=limit, offset=offset
+    )
+    return [PosePublic.model_construct(**row) for row in rows], count
+
+
+def iter_poses(
+    session: Session,
+    *,
+    run_id: int,
+    start: float | None = None,
+    end: float | None = None,
+    batch: int = 5000,
+) -> Iterator[Pose]:
+    """All of a run's poses in frame order, fetched in batches (keyset on frame) for streaming exports."""
+    last_frame = -1
+    while True:
+        query = _pose_filter(select(PoseRow), run_id=run_id, start=start, end=end)
+        rows = session.exec(
+            query.where(col(PoseRow.frame) > last_frame).order_by(col(PoseRow.frame)).limit(batch)
+        ).all()
+        if not rows:
+            return
+        for row in rows:
+            yield pose_from_row(row)
+        last_frame = rows[-1].frame
+        session.expunge_all()
+
+
+def count_poses(session: Session, *, run_id: int) -> int:
+    return int(
+        session.exec(
+            select(func.count()).select_from(PoseRow).where(PoseRow.run_id == run_id)
+        ).one()
+    )
+
+
+# --- kept frames --------------------------------------------------------------------------------
+
+
+def add_frame_records(
+    session: Session, *, records: Iterable[FrameRecord], commit: bool = True
+) -> None:
+    for record in records:
+        session.add(record)
+    if commit:
+        session.commit()
+
+
+def get_frame_record(session: Session, *, run_id: int, frame: int) -> FrameRecord | None:
+    return session.get(FrameRecord, (run_id, frame))
+
+
+def list_frame_records(
+    session: Session, *, run_id: int, limit: int = 1000, offset: int = 0
+) -> tuple[list[FrameRecord], int]:
+    rows = session.exec(
+        select(FrameRecord)
+        .where(FrameRecord.run_id == run_id)
+        .order_by(col(FrameRecord.frame))
+        .offset(offset)
+        .limit(limit)
+    ).all()
+    count = session.exec(
+        select(func.count()).select_from(FrameRecord).where(FrameRecord.run_id == run_id)
+    ).one()
+    return list(rows), int(count)
+
+
+# --- events -------------------------------------------------------------------------------------
+
+
+def add_event(
+    session: Session,
+    *,
+    run_id: int,
+    kind: str,
+    message: str = "",
+    frame: int | None = None,
+    at: datetime | None = None,
+    commit: bool = True,
+) -> RunEvent:
+    event = RunEvent(run_id=run_id, kind=kind, message=message, frame=frame, at=at or utc_now())
+    session.add(event)
+    if commit:
+        session.commit()
+        session.refresh(event)
+    return event
+
+
+def list_events(
+    session: Session, *, run_id: int, limit: int = 1000, offset: int = 0
+) -> tuple[list[RunEvent], int]:
+    rows = session.exec(
+        select(RunEvent)
+        .where(RunEvent.run_id == run_id)
+        .order_by(col(RunEvent.id))
+        .offset(offset)
+        .limit(limit)
+    ).all()
+    count = session.exec(
+        select(func.count()).select_from(RunEvent).where(RunEvent.run_id == run_id)
+    ).one()
+    return list(rows), int(count)

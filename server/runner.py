@@ -1,0 +1,447 @@
+"""The run manager: starts, tracks, stops and deletes runs; owns the recorder.
+
+``RunManager`` is the one object routes (``ManagerDep``), the CLI and the viser
+scene talk to:
+
+- ``start_run(RunCreate(...)) -> Run``: checks the source / rig / floor (raises
+  ``InputError`` or another ``GroundGazerError`` with the reason, storing nothing),
+  copies rig and floor into ``runs/<id>/``, starts the run's threads.
+- ``stop_run(id)``, ``delete_run(id)``, ``wait_run(id, timeout)``.
+- live state: ``active_ids()``, ``newest_running_id()``, ``stats(id)``,
+  ``live_jpeg(id)``, ``push_frame(id, data)``.
+- ``add_listener(fn) -> remove``: ``fn(message)`` is called from the run's worker
+  thread with every live message (the dicts documented in ``server.live``:
+  type pose / run / reanchor / event, each with ``run_id``).  Keep it quick
+  (hand the message to your own queue); an exception removes the listener.
+- ``rig_and_floor(id)``: the run's rig and floor (from its folder, cached).
+
+Everything runs off the event loop; methods may be called from any thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import shutil
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import Engine
+from sqlmodel import Session
+
+from groundgazer.errors import GroundGazerError, SourceError
+from groundgazer.floor import FloorMap, load_floor, save_floor
+from groundgazer.poses import write_poses_csv
+from groundgazer.rig import Rig, load_rig, save_rig
+from groundgazer.sources import FrameSource, PushSource, SimulatorSource, SourceFrame, open_source
+from server import crud
+from server.active_run import ActiveRun, Listener, LocalizerLike, finish_fields
+from server.keeper import FrameKeeper
+from server.live import LiveHub
+from server.models import LiveStats, Run, RunCreate, RunStatus
+from server.recorder import Recorder
+from server.security import InputError, checked_path
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+
+LocalizerFactory = Callable[[Rig, FloorMap], LocalizerLike]
+SourceFactory = Callable[..., FrameSource]
+
+SPECIAL_SOURCES = ("sim", "camera:", "push")
+# "sim", "push", "camera:0", "sim:hard", ...: not a path (other schemes are left to the source factory)
+_SCHEME = re.compile(r"^(sim|push|[a-z][a-z0-9_]*:.*)$")
+
+
+def is_path_spec(spec: str) -> bool:
+    """True if a source spec names a file or folder (anything but sim, push, scheme:...)."""
+    return _SCHEME.match(spec) is None
+
+
+def default_localizer_factory(rig: Rig, floor: FloorMap) -> LocalizerLike:
+    from groundgazer.localize import Localizer
+
+    return Localizer(rig, floor)
+
+
+def _tupled(overrides: dict) -> dict:
+    """JSON lists (from GG_SIM_OVERRIDES) -> tuples, as SimConfig's fields are."""
+    return {
+        key: tuple(value) if isinstance(value, list) else value for key, value in overrides.items()
+    }
+
+
+def _overlay_drawer() -> Callable | None:
+    try:
+        from groundgazer.localize.overlay import draw_overlay
+    except ImportError:
+        return None
+    return draw_overlay
+
+
+class RunManager:
+    """All runs of one server; see the module docstring."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        engine: Engine,
+        hub: LiveHub,
+        *,
+        localizer_factory: LocalizerFactory | None = None,
+        source_factory: SourceFactory | None = None,
+    ):
+        self.settings = settings
+        self.engine = engine
+        self.hub = hub
+        self.localizer_factory = localizer_factory or default_localizer_factory
+        self.source_factory = source_factory or open_source
+        self.recorder = Recorder(engine, flush_interval_s=settings.pose_flush_interval_s)
+        self._lock = threading.RLock()
+        self._active: dict[int, ActiveRun] = {}
+        self._listeners: list[Listener] = []
+        self._draw = _overlay_drawer()
+        hub.newest_run = self.newest_running_id
+        self._rig_floor_cache: dict[int, tuple[Rig, FloorMap]] = {}
+
+    # --- lifecycle ------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self.recorder.start()
+
+    def shutdown(self, *, timeout_s: float = 10.0) -> None:
+        """Stop every active run (status 'stopped'), write everything, stop the recorder."""
+        with self._lock:
+            runs = list(self._active.values())
+        for run in runs:
+            run.request_stop()
+        for run in runs:
+            if not run.join(timeout_s):
+                log.warning("run %d did not stop within %.0f s", run.run_id, timeout_s)
+        self.recorder.stop()
+
+    # --- listeners ------------------------------------------------------------------------------
+
+    def add_listener(self, listener: Listener) -> Callable[[], None]:
+        """Call ``listener(message)`` for every live message of every run; returns the remover."""
+        with self._lock:
+            self._listeners.append(listener)
+
+        def remove() -> None:
+            with self._lock:
+                if listener in self._listeners:
+                    self._listeners.remove(listener)
+
+        return remove
+
+    def _emit(self, message: dict) -> None:
+        self.hub.publish(message)
+        for listener in list(self._listeners):
+            try:
+                listener(message)
+            except Exception:
+                log.exception("a live listener failed; removing it")
+                if listener in self._listeners:
+                    self._listeners.remove(listener)
+
+    # --- starting -------------------------------------------------------------------------------
+
+    def start_run(self, request: RunCreate) -> Run:
+        """Check the inputs, open the source, store the run and start its threads.
+
+        Raises InputError / SourceError / RigError / FloorMapError (GroundGazerError) with the
+        reason when something is wrong; nothing is stored then.
+        """
+        spec = request.source.strip()
+        source = self._open_source(spec)
+        try:
+            rig, floor, rig_file, floor_file = self._resolve_rig_and_floor(request, source)
+            localizer = self.localizer_factory(rig, floor)
+        except BaseException:
+            source.close()
+            raise
+        name = (request.name or "").strip() or self._default_name(spec)
+        try:
+            with Session(self.engine) as session:
+                run = crud.create_run(
+                    session,
+                    source=spec,
+                    name=name,
+                    description=source.description,
+                    source_fps=source.fps,
+                )
+                assert run.id is not None
+                run_id = run.id
+                rig_path, floor_path = self._save_run_inputs(
+                    run_id, rig, floor, rig_file, floor_file, source
+                )
+                crud.add_event(
+                    session, run_id=run_id, kind="started", message=source.description or spec
+                )
+                updated = crud.update_run(
+                    session, run_id=run_id, rig_path=rig_path, floor_path=floor_path
+                )
+                assert updated is not None
+                run = updated
+        except BaseException:
+            source.close()
+            raise
+        keeper = FrameKeeper(
+            run_id=run_id,
+            data_dir=self.settings.data_dir,
+            every_n=self.settings.keep_every_n_frames,
+            jpeg_quality=self.settings.kept_jpeg_quality,
+        )
+        active = ActiveRun(
+            run_id=run_id,
+            source=source,
+            localizer=localizer,
+            make_localizer=lambda: self.localizer_factory(rig, floor),
+            rig=rig,
+            floor=floor,
+            recorder=self.recorder,
+            hub=self.hub,
+            keeper=keeper,
+            listeners=self._listeners,
+            on_end=self._on_run_end,
+        )
+        if hasattr(source, "on_event"):
+            source.on_event = active.source_event
+        with self._lock:
+            self._active[run_id] = active
+        active.start()
+        self._emit(self.run_message(run))
+        log.info("run %d started: %s", run_id, source.description or spec)
+        return run
+
+    def _open_source(self, spec: str) -> FrameSource:
+        settings = self.settings
+        if not spec:
+            raise InputError(
+                "source: empty; give sim, camera:N, push, a video file or an image folder"
+            )
+        if is_path_spec(spec):
+            path = checked_path(spec, kind="any", what="source", settings=settings)
+            spec = str(path)
+        try:
+            return self.source_factory(
+                spec,
+                sim_preset=settings.sim_preset,
+                sim_seed=settings.sim_seed,
+                sim_frames=settings.sim_frames,
+                sim_loop=settings.sim_loop,
+                sim_cache_dir=settings.sim_cache_dir if settings.sim_cache else None,
+                sim_overrides=_tupled(settings.sim_overrides),
+            )
+        except GroundGazerError:
+            raise
+        except (ImportError, ValueError, OSError) as exc:
+            raise SourceError(f"{spec}: cannot open: {exc}") from exc
+
+    def _resolve_rig_and_floor(
+        self, request: RunCreate, source: FrameSource
+    ) -> tuple[Rig, FloorMap, Path | None, Path | None]:
+        settings = self.settings
+        rig_text = request.rig or (str(settings.default_rig) if settings.default_rig else None)
+        floor_text = request.floor or (
+            str(settings.default_floor) if settings.default_floor else None
+        )
+        simulated = isinstance(source, SimulatorSource) or hasattr(source, "simulator")
+        rig_file = (
+            checked_path(rig_text, kind="file", what="rig", settings=settings) if rig_text else None
+        )
+        floor_file = (
+            checked_path(floor_text, kind="file", what="floor", settings=settings)
+            if floor_text
+            else None
+        )
+        if simulated:
+            rig = load_rig(rig_file) if rig_file else getattr(source, "rig")  # noqa: B009
+            floor = load_floor(floor_file) if floor_file else getattr(source, "floor")  # noqa: B009
+            return rig, floor, rig_file, floor_file
+        if rig_file is None:
+            raise InputError(
+                f"rig: needed for source {request.source!r} (the rig.yaml of the camera)"
+            )
+        if floor_file is None:
+            raise InputError(
+                f"floor: needed for source {request.source!r} (the floor.yaml of the floor)"
+            )
+        return load_rig(rig_file), load_floor(floor_file), rig_file, floor_file
+
+    def _save_run_inputs(
+        self,
+        run_id: int,
+        rig: Rig,
+        floor: FloorMap,
+        rig_file: Path | None,
+        floor_file: Path | None,
+        source: FrameSource,
+    ) -> tuple[str, str]:
+        """Copy rig and floor into the run's folder (byte copies of given files); relative paths."""
+        run_dir = self.settings.run_dir(run_id)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "frames").mkdir(exist_ok=True)
+        if rig_file is not None:
+            shutil.copyfile(rig_file, run_dir / "rig.yaml")
+        else:
+            save_rig(rig, run_dir / "rig.yaml")
+        if floor_file is not None:
+            shutil.copyfile(floor_file, run_dir / "floor.yaml")
+        else:
+            save_floor(floor, run_dir / "floor.yaml")
+        simulator = getattr(source, "simulator", None)
+        if simulator is not None:  # the drive's truth, for scoring the run
+            try:
+                write_poses_csv(
+                    run_dir / "ground_truth.csv",
+                    [simulator.truth(k) for k in range(len(simulator))],
+                )
+            except Exception:
+                log.exception("run %d: cannot write the simulator's ground truth", run_id)
+        relative = run_dir.relative_to(self.settings.data_dir)
+        return (relative / "rig.yaml").as_posix(), (relative / "floor.yaml").as_posix()
+
+    @staticmethod
+    def _default_name(spec: str) -> str:
+        if spec.startswith(SPECIAL_SOURCES):
+            return spec
+        return Path(spec).name or spec
+
+    # --- ending ---------------------------------------------------------------------------------
+
+    def _on_run_end(self, active: ActiveRun, status: RunStatus, error: str | None) -> None:
+        """Called by the run's worker thread as its last act."""
+        run_id = active.run_id
+        fields = finish_fields(status, error)
+        self.recorder.update_run(run_id, **fields)
+        self.recorder.add_event(run_id, str(status), error or "")
+        self.recorder.flush()
+        with self._lock:
+            self._active.pop(run_id, None)
+        message = {
+            "type": "run",
+            "run_id": run_id,
+            "status": str(status),
+            "error": error,
+            **active.counts(),
+        }
+        self._emit(message)
+        log.info("run %d %s%s", run_id, status, f": {error}" if error else "")
+
+    def stop_run(self, run_id: int, *, timeout_s: float = 15.0) -> Run | None:
+        """Stop a run and wait for its last poses to be written; returns the stored run
+        (None if there is no such run).  Stopping a run that is not active changes nothing."""
+        with self._lock:
+            active = self._active.get(run_id)
+        if active is not None:
+            active.request_stop()
+            if not active.join(timeout_s):
+                log.warning("run %d: worker still busy after %.0f s", run_id, timeout_s)
+        self.recorder.flush()
+        with Session(self.engine) as session:
+            return crud.get_run(session, run_id=run_id)
+
+    def wait_run(self, run_id: int, timeout_s: float | None = None) -> bool:
+        """Wait until a run is no longer active (e.g. a recorded source finished); True if it ended."""
+        with self._lock:
+            active = self._active.get(run_id)
+        if active is None:
+            return True
+        return active.join(timeout_s)
+
+    def delete_run(self, run_id: int) -> bool:
+        """Stop the run if needed, then delete its rows (poses, frames, events, labels) and files."""
+        self.stop_run(run_id)
+        self.recorder.discard_run(run_id)
+        with Session(self.engine) as session:
+            existed = crud.delete_run_rows(session, run_id=run_id)
+        shutil.rmtree(self.settings.run_dir(run_id), ignore_errors=True)
+        with self._lock:
+            self._rig_floor_cache.pop(run_id, None)
+        return existed
+
+    # --- live state -----------------------------------------------------------------------------
+
+    def active(self, run_id: int) -> ActiveRun | None:
+        with self._lock:
+            return self._active.get(run_id)
+
+    def active_ids(self) -> list[int]:
+        with self._lock:
+            return sorted(self._active)
+
+    def newest_running_id(self) -> int | None:
+        with self._lock:
+            return max(self._active) if self._active else None
+
+    def stats(self, run_id: int) -> LiveStats | None:
+        active = self.active(run_id)
+        if active is None:
+            return None
+        return active.stats(ws_clients=self.hub.clients(run_id))
+
+    def live_jpeg(self, run_id: int) -> bytes | None:
+        """The newest frame of an active run with the overlay (rate-limited encoding), or None."""
+        active = self.active(run_id)
+        if active is None:
+            return None
+        return active.live_jpeg(
+            max_hz=self.settings.live_jpeg_max_hz,
+            width=self.settings.live_jpeg_width,
+            draw=self._draw,
+        )
+
+    def push_frame(
+        self, run_id: int, data: bytes, *, t: float | None = None, image: np.ndarray | None = None
+    ) -> SourceFrame:
+        """Hand an encoded frame to a running ``push`` run; raises InputError if the run takes none."""
+        active = self.active(run_id)
+        if active is None:
+            raise InputError(f"run {run_id} is not running")
+        if not isinstance(active.source, PushSource):
+            raise InputError(
+                f"run {run_id} does not take pushed frames (its source is {active.source.description})"
+            )
+        try:
+            return active.source.push(data, t=t, image=image)
+        except SourceError as exc:
+            raise InputError(f"run {run_id}: {exc}") from exc
+
+    def rig_and_floor(self, run_id: int) -> tuple[Rig, FloorMap] | None:
+        """The rig and floor a run used (its folder's copies, loaded once), or None if it has none."""
+        with self._lock:
+            cached = self._rig_floor_cache.get(run_id)
+        if cached is not None:
+            return cached
+        loaded = self._load_rig_and_floor(run_id)
+        if loaded is not None:
+            with self._lock:
+                self._rig_floor_cache[run_id] = loaded
+                while len(self._rig_floor_cache) > 32:
+                    self._rig_floor_cache.pop(next(iter(self._rig_floor_cache)))
+        return loaded
+
+    def _load_rig_and_floor(self, run_id: int) -> tuple[Rig, FloorMap] | None:
+        run_dir = self.settings.run_dir(run_id)
+        rig_path, floor_path = run_dir / "rig.yaml", run_dir / "floor.yaml"
+        if not rig_path.is_file() or not floor_path.is_file():
+            return None
+        return load_rig(rig_path), load_floor(floor_path)
+
+    @staticmethod
+    def run_message(run: Run) -> dict:
+        """The live-stream message describing a run's stored state (type 'run')."""
+        return {
+            "type": "run",
+            "run_id": run.id,
+            "status": run.status,
+            "error": run.error,
+            "frames": run.frames,
+            "poses": run.poses,
+            "dropped": run.dropped,
+            "unreadable": run.unreadable,
+            "kept_frames": run.kept_frames,
+        }

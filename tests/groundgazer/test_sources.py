@@ -1,0 +1,133 @@
+"""Frame sources: folders, videos, pushed frames, the simulator with its frame cache."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from groundgazer.errors import SourceError
+from groundgazer.sources import ImageFolderSource, PushSource, VideoFileSource, open_source
+
+
+def image(k: int) -> np.ndarray:
+    return np.random.default_rng(k).integers(0, 255, (24, 32, 3), dtype=np.uint8)
+
+
+def test_folder_source_keeps_a_row_for_unreadable_files(tmp_path):
+    for k in range(3):
+        cv2.imwrite(str(tmp_path / f"{k:03d}.png"), image(k))
+    (tmp_path / "003.png").write_bytes(b"broken")
+    frames = list(ImageFolderSource(tmp_path, fps=10).frames())
+    assert [f.index for f in frames] == [0, 1, 2, 3]
+    assert frames[1].t == pytest.approx(0.1)
+    assert frames[3].image is None and "not a decodable image" in frames[3].error
+    assert np.array_equal(frames[2].image, image(2))
+
+
+@pytest.mark.parametrize(
+    ("make", "reason"),
+    [
+        (lambda p: p / "missing", "no such folder or file"),
+        (lambda p: (p / "empty").mkdir() or p / "empty", "no images"),
+        (lambda p: (p / "x.mp4").write_bytes(b"nope") and p / "x.mp4", "cannot open as a video"),
+        (
+            lambda p: cv2.imwrite(str(p / "one.png"), image(0)) and p / "one.png",
+            "a single image is not a source",
+        ),
+    ],
+)
+def test_open_source_says_why_a_path_cannot_be_a_source(tmp_path, make, reason):
+    with pytest.raises(SourceError, match=reason):
+        open_source(str(make(tmp_path)))
+
+
+def test_open_source_rejects_a_bad_camera_spec():
+    with pytest.raises(SourceError, match="camera:N"):
+        open_source("camera:front")
+
+
+def test_video_source_reads_every_frame(tmp_path):
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 5.0, (32, 24))
+    for k in range(6):
+        writer.write(image(k))
+    writer.release()
+    source = VideoFileSource(path)
+    frames = list(source.frames())
+    assert len(frames) == 6 and frames[5].t == pytest.approx(1.0)
+    assert source.fps == pytest.approx(5.0)
+
+
+def test_push_source_is_bounded_and_drops_the_oldest():
+    source = PushSource(max_queue=3)
+    data = [cv2.imencode(".jpg", image(k))[1].tobytes() for k in range(5)]
+    for k, payload in enumerate(data):
+        frame = source.push(payload, t=float(k))
+        assert frame.encoded == payload
+    source.close()
+    frames = list(source.frames())
+    assert [f.index for f in frames] == [2, 3, 4] and source.dropped == 2
+    assert source.push.__doc__
+    with pytest.raises(SourceError, match="closed"):
+        source.push(data[0])
+
+
+def test_pushed_bytes_that_do_not_decode_become_an_unreadable_frame():
+    source = PushSource()
+    frame = source.push(b"\xff\xd8\xff garbage")
+    assert frame.image is None and frame.error and frame.encoded is None
+
+
+sim = pytest.importorskip("groundgazer.sim")
+SMALL = {"image_size": (640, 400), "supersampling": 1}
+
+
+def test_simulator_source_renders_once_into_the_cache_and_loops(tmp_path):
+    from groundgazer.sources import SimulatorSource
+
+    source = SimulatorSource(
+        frames=3, realtime=False, loop=True, cache_dir=tmp_path, overrides=SMALL
+    )
+    frames = []
+    for frame in source.frames():
+        frames.append(frame)
+        if len(frames) == 7:
+            break
+    source.close()
+    assert [f.index for f in frames] == list(range(7))
+    assert [f.restart for f in frames] == [False, False, False, True, False, False, True]
+    assert frames[4].t == pytest.approx(4 / source.fps)
+    assert frames[0].encoded[:3] == b"\xff\xd8\xff"
+    assert np.array_equal(frames[0].image, frames[3].image)  # the same cached JPEG
+    assert len(list(tmp_path.glob("*/*.jpg"))) == 3
+    truth = source.simulator.render(1).astype(np.float32)
+    assert (
+        np.abs(frames[1].image.astype(np.float32) - truth).mean() < 3.0
+    )  # one q95 JPEG round trip
+
+    again = SimulatorSource(
+        frames=3, realtime=False, loop=False, cache_dir=tmp_path, overrides=SMALL
+    )
+    assert [f.index for f in again.frames()] == [0, 1, 2]  # a non-looping drive ends
+    again.close()
+
+
+def test_a_paced_simulator_can_be_stopped_while_waiting(tmp_path):
+    from groundgazer.sources import SimulatorSource
+
+    source = SimulatorSource(
+        frames=2, realtime=True, speedup=0.01, cache_dir=tmp_path, overrides=SMALL
+    )
+    got = []
+    thread = threading.Thread(target=lambda: got.extend(source.frames()), daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not got and time.monotonic() < deadline:
+        time.sleep(0.05)
+    source.close()  # the next frame is 12 s away at 1 % speed
+    thread.join(5)
+    assert not thread.is_alive() and len(got) == 1

@@ -1,0 +1,211 @@
+"""The live stream: streamed poses equal the stored history, following the newest run,
+bounded per-client queues (a slow client drops its oldest messages and slows nobody)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from groundgazer.geometry import SE2, wrap_deg
+from server.app import create_app
+from server.live import LiveHub
+from server.settings import Settings
+from server.testing import FakeLocalizer, ServerThread, fake_source_factory, write_rig_and_floor
+
+POSE_FIELDS = (
+    "frame",
+    "t",
+    "x_m",
+    "y_m",
+    "theta_deg",
+    "status",
+    "anchored",
+    "square_i",
+    "square_j",
+)
+
+
+@pytest.fixture
+def rig_floor(tmp_path):
+    return write_rig_and_floor(tmp_path / "inputs")
+
+
+def make_app(tmp_path, **kwargs):
+    anchor_at = kwargs.pop("anchor_at", None)
+    settings = Settings(
+        data_dir=tmp_path / "data", viser_enabled=False, pose_flush_interval_s=0.05, **kwargs
+    )
+    return create_app(
+        settings,
+        localizer_factory=FakeLocalizer.factory(anchor_at=anchor_at),
+        source_factory=fake_source_factory,
+    )
+
+
+def start(client, source, rig_floor) -> int:
+    rig, floor = rig_floor
+    response = client.post("/api/runs", json={"source": source, "rig": rig, "floor": floor})
+    assert response.status_code == 201, response.text
+    return response.json()["id"]
+
+
+def apply_reanchor(pose: dict, correction: SE2) -> dict:
+    x_m, y_m = correction.apply([[pose["x_m"], pose["y_m"]]])[0]
+    return {
+        **pose,
+        "x_m": x_m,
+        "y_m": y_m,
+        "theta_deg": wrap_deg(pose["theta_deg"] + correction.angle_deg),
+        "anchored": True,
+    }
+
+
+def test_every_streamed_pose_is_in_the_history_with_the_same_values(tmp_path, rig_floor):
+    with TestClient(make_app(tmp_path, anchor_at=15)) as client:
+        streamed, reanchor = [], None
+        # Listening before the run starts (no run yet: the stream follows the next one) sees it all.
+        with client.websocket_connect("/ws/poses") as ws:
+            run_id = start(client, "fakelive:0:100", rig_floor)
+            first = ws.receive_json()
+            assert (
+                first["type"] == "run"
+                and first["run_id"] == run_id
+                and first["status"] == "running"
+            )
+            while len(streamed) < 40:
+                message = ws.receive_json()
+                assert message["run_id"] == run_id
+                if message["type"] == "pose":
+                    assert set(POSE_FIELDS) <= set(message)
+                    streamed.append(message)
+                elif message["type"] == "reanchor":
+                    reanchor = message
+        client.post(f"/api/runs/{run_id}/stop")
+        assert reanchor is not None and reanchor["frame"] >= 15  # (a live source may drop frames)
+        assert any(not p["anchored"] for p in streamed) and streamed[-1]["anchored"]
+        correction = SE2(tuple(reanchor["translation_m"]), reanchor["angle_deg"])
+        history = {
+            p["frame"]: p
+            for p in client.get(f"/api/runs/{run_id}/poses", params={"limit": 5000}).json()["data"]
+        }
+        frames = [p["frame"] for p in streamed]
+        assert frames == sorted(frames) and len(set(frames)) == len(frames)
+        for pose in streamed:
+            expected = apply_reanchor(pose, correction) if not pose["anchored"] else pose
+            stored = history[pose["frame"]]
+            for field in POSE_FIELDS:
+                if isinstance(expected[field], float):
+                    assert stored[field] == pytest.approx(expected[field], abs=1e-9), field
+                elif field not in ("square_i", "square_j") or pose["anchored"]:
+                    assert stored[field] == expected[field], field
+
+
+def test_without_run_the_stream_follows_the_newest_running_run(tmp_path, rig_floor):
+    with TestClient(make_app(tmp_path)) as client:
+        old = start(client, "fake:3", rig_floor)
+        newest = start(client, "fakelive:0:100", rig_floor)
+        with client.websocket_connect("/ws/poses") as ws:
+            first = ws.receive_json()
+            assert first["type"] == "run" and first["run_id"] == newest
+            for _ in range(5):
+                message = ws.receive_json()
+                assert message["run_id"] == newest and message["run_id"] != old
+        client.post(f"/api/runs/{newest}/stop")
+
+
+def test_unknown_run_stream_is_refused(tmp_path):
+    with (
+        TestClient(make_app(tmp_path)) as client,
+        pytest.raises(WebSocketDisconnect) as refused,
+        client.websocket_connect("/ws/poses?run=99") as ws,
+    ):
+        ws.receive_json()
+    assert refused.value.code == 1008 and refused.value.reason == "no run 99"
+
+
+def test_hub_drops_the_oldest_messages_of_a_slow_client_only():
+    async def scenario():
+        hub = LiveHub(queue_size=8)
+        hub.bind(asyncio.get_running_loop())
+        fast, slow = hub.subscribe(run_id=1), hub.subscribe(run_id=1)
+        other = hub.subscribe(run_id=2)
+        received = []
+
+        async def consume():
+            while len(received) < 200:
+                received.append(json.loads(await fast.get())["frame"])
+
+        consumer = asyncio.create_task(consume())
+
+        def publish():  # a worker thread at 2 kHz
+            for k in range(200):
+                hub.publish({"type": "pose", "run_id": 1, "frame": k})
+                time.sleep(0.0005)
+
+        await asyncio.to_thread(publish)
+        await asyncio.wait_for(consumer, 10)
+        slow_frames = [json.loads(await slow.get())["frame"] for _ in range(len(slow.queue))]
+        return received, slow_frames, slow.dropped, len(other.queue), fast.dropped
+
+    received, slow_frames, slow_dropped, other_queued, fast_dropped = asyncio.run(scenario())
+    assert received == list(range(200)) and fast_dropped == 0
+    assert slow_frames == list(range(192, 200)) and slow_dropped == 192
+    assert other_queued == 0
+
+
+def _stalled_websocket(port: int, path: str) -> socket.socket:
+    """A WebSocket client that completes the handshake and then never reads (tiny receive buffer)."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+    sock.connect(("127.0.0.1", port))
+    sock.sendall(
+        (
+            f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+        ).encode()
+    )
+    response = b""
+    while b"\r\n\r\n" not in response:
+        response += sock.recv(1)
+    assert b" 101 " in response.split(b"\r\n")[0], response
+    return sock
+
+
+def test_a_stalled_websocket_client_does_not_slow_a_fast_one(tmp_path, rig_floor):
+    from websockets.sync.client import connect
+
+    app = make_app(tmp_path, ws_queue_size=64)
+    server = ServerThread(app)
+    with server as url:
+        import httpx
+
+        rig, floor = rig_floor
+        run_id = httpx.post(
+            f"{url}/api/runs", json={"source": "fakelive:0:200", "rig": rig, "floor": floor}
+        ).json()["id"]
+        stalled = _stalled_websocket(server.port, f"/ws/poses?run={run_id}")
+        frames = []
+        with connect(f"ws://127.0.0.1:{server.port}/ws/poses?run={run_id}") as fast:
+            fast.recv(timeout=10)  # the run message
+            while len(frames) < 600:  # 3 s of poses at 200 Hz
+                message = json.loads(fast.recv(timeout=10))
+                if message["type"] == "pose":
+                    frames.append(message["frame"])
+            queued = [len(s.queue) for s in app.state.hub._subscribers]
+        httpx.post(f"{url}/api/runs/{run_id}/stop")
+        stalled.close()
+        window = {"start": frames[0] / 200, "end": frames[-1] / 200, "limit": 100_000}
+        stored = [
+            p["frame"]
+            for p in httpx.get(f"{url}/api/runs/{run_id}/poses", params=window).json()["data"]
+        ]
+    assert frames == stored  # the fast client got every pose the run made meanwhile
+    # The stalled client's backlog stays bounded on the server (the kernel's socket buffers absorb
+    # the first few MB, so its drops show only in longer runs: see the hub test above and the bench).
+    assert len(queued) == 2 and max(queued) <= 64

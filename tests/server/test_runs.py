@@ -1,0 +1,271 @@
+"""Runs end to end with the fake localizer: start, stream, store, query, export, stop, delete."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from groundgazer.geometry import wrap_deg
+from server import crud
+from server.app import create_app
+from server.settings import Settings
+from server.testing import (
+    FAKE_CORRECTION,
+    FakeLocalizer,
+    fake_pose,
+    fake_source_factory,
+    write_rig_and_floor,
+)
+
+
+@pytest.fixture
+def rig_floor(tmp_path):
+    return write_rig_and_floor(tmp_path / "inputs")
+
+
+def make_client(tmp_path, *, anchor_at=None, delay_s=0.0, **settings) -> TestClient:
+    settings.setdefault("viser_enabled", False)
+    app = create_app(
+        Settings(data_dir=tmp_path / "data", pose_flush_interval_s=0.05, **settings),
+        localizer_factory=FakeLocalizer.factory(anchor_at=anchor_at, delay_s=delay_s),
+        source_factory=fake_source_factory,
+    )
+    return TestClient(app)
+
+
+def wait_status(client, run_id, statuses=("finished", "stopped", "failed"), timeout=20.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        run = client.get(f"/api/runs/{run_id}").json()
+        if run["status"] in statuses:
+            return run
+        time.sleep(0.05)
+    raise AssertionError(f"run {run_id} still {run['status']} after {timeout} s")
+
+
+def start(client, source, rig_floor, **extra):
+    rig, floor = rig_floor
+    response = client.post(
+        "/api/runs", json={"source": source, "rig": rig, "floor": floor, **extra}
+    )
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def test_recorded_run_stores_one_pose_per_frame_and_finishes(tmp_path, rig_floor):
+    with make_client(tmp_path) as client:
+        run = start(client, "fake:25:unreadable=4", rig_floor, name="bench drive")
+        assert run["status"] == "running" and run["name"] == "bench drive"
+        done = wait_status(client, run["id"])
+        assert done["status"] == "finished"
+        assert (done["frames"], done["poses"], done["unreadable"]) == (25, 24, 1)
+
+        page = client.get(f"/api/runs/{run['id']}/poses", params={"limit": 100}).json()
+        assert page["count"] == 25
+        frames = [p["frame"] for p in page["data"]]
+        assert frames == list(range(25))
+        row = page["data"][7]
+        expected = fake_pose(7, 0.7)
+        assert row["x_m"] == pytest.approx(expected.x_m) and row["theta_deg"] == pytest.approx(
+            expected.theta_deg
+        )
+        assert row["status"] == "measured" and row["square_i"] == expected.square[0]
+        assert page["data"][4]["status"] == "unreadable" and page["data"][4]["x_m"] is None
+
+        listed = client.get("/api/runs").json()
+        assert listed["count"] == 1 and listed["data"][0]["id"] == run["id"]
+        # the run's inputs are copied into its folder
+        run_dir = tmp_path / "data" / "runs" / str(run["id"])
+        assert (run_dir / "rig.yaml").is_file() and (run_dir / "floor.yaml").is_file()
+
+
+def test_pose_paging_and_time_ranges(tmp_path, rig_floor):
+    with make_client(tmp_path) as client:
+        run = start(client, "fake:50", rig_floor)
+        wait_status(client, run["id"])
+        url = f"/api/runs/{run['id']}/poses"
+        window = client.get(url, params={"start": 1.0, "end": 2.0}).json()  # t = k / 10
+        assert [p["frame"] for p in window["data"]] == list(range(10, 21))
+        assert window["count"] == 11
+        page = client.get(url, params={"start": 1.0, "limit": 5, "offset": 10}).json()
+        assert [p["frame"] for p in page["data"]] == list(range(20, 25))
+        assert page["count"] == 40
+        assert client.get(url, params={"start": 99}).json() == {"data": [], "count": 0}
+
+
+@pytest.mark.parametrize(
+    ("params", "code"),
+    [
+        ({"start": "abc"}, 422),
+        ({"start": 2.0, "end": 1.0}, 400),
+        ({"limit": -1}, 422),
+        ({"limit": 100_001}, 422),
+        ({"offset": -5}, 422),
+        ({"start": "nan"}, 400),
+    ],
+)
+def test_malformed_pose_queries_are_refused_with_a_reason(tmp_path, rig_floor, params, code):
+    with make_client(tmp_path) as client:
+        run = start(client, "fake:3", rig_floor)
+        wait_status(client, run["id"])
+        response = client.get(f"/api/runs/{run['id']}/poses", params=params)
+        assert response.status_code == code
+        assert response.json()["detail"]
+
+
+def test_unknown_run_is_404_everywhere(tmp_path):
+    with make_client(tmp_path) as client:
+        for method, url in [
+            ("get", "/api/runs/42"),
+            ("get", "/api/runs/42/poses"),
+            ("get", "/api/runs/42/poses.csv"),
+            ("get", "/api/runs/42/poses.tum"),
+            ("get", "/api/runs/42/frames"),
+            ("get", "/api/runs/42/frames/0.jpg"),
+            ("get", "/api/runs/42/events"),
+            ("get", "/api/runs/42/live.jpg"),
+            ("post", "/api/runs/42/stop"),
+            ("delete", "/api/runs/42"),
+        ]:
+            response = getattr(client, method)(url)
+            assert response.status_code == 404, (url, response.text)
+            assert "42" in response.json()["detail"]
+
+
+def test_anchor_correction_revises_earlier_poses_and_is_announced(tmp_path, rig_floor):
+    with make_client(tmp_path, anchor_at=5) as client:
+        run = start(client, "fake:12", rig_floor)
+        done = wait_status(client, run["id"])
+        assert done["anchored_at_frame"] == 5
+        poses = client.get(f"/api/runs/{run['id']}/poses").json()["data"]
+        assert all(p["anchored"] for p in poses)
+        for k in (0, 4):
+            raw = fake_pose(k, k / 10)
+            x_m, y_m = FAKE_CORRECTION.apply([[raw.x_m, raw.y_m]])[0]
+            assert poses[k]["x_m"] == pytest.approx(x_m) and poses[k]["y_m"] == pytest.approx(y_m)
+            assert poses[k]["theta_deg"] == pytest.approx(wrap_deg(raw.theta_deg + 90.0))
+        assert poses[6]["x_m"] == pytest.approx(
+            fake_pose(6, 0.6).x_m
+        )  # after the anchor: untouched
+        events = client.get(f"/api/runs/{run['id']}/events").json()["data"]
+        assert [e["kind"] for e in events] == ["started", "reanchored", "finished"]
+
+
+def test_stop_keeps_every_pose_and_delete_removes_files(tmp_path, rig_floor):
+    with make_client(tmp_path) as client:
+        run = start(client, "fakelive:0:50", rig_floor)
+        time.sleep(0.4)
+        stopped = client.post(f"/api/runs/{run['id']}/stop").json()
+        assert stopped["status"] == "stopped" and stopped["frames"] > 0
+        assert client.get(f"/api/runs/{run['id']}/poses").json()["count"] == stopped["frames"]
+        run_dir = tmp_path / "data" / "runs" / str(run["id"])
+        assert run_dir.is_dir()
+        assert client.delete(f"/api/runs/{run['id']}").status_code == 204
+        assert not run_dir.exists()
+        assert client.get(f"/api/runs/{run['id']}").status_code == 404
+        assert client.get("/api/runs").json()["count"] == 0
+
+
+def test_live_run_reports_stats_and_counts_drops(tmp_path, rig_floor):
+    with make_client(
+        tmp_path, delay_s=0.05
+    ) as client:  # 20 frames/s localizer, 200 frames/s source
+        run = start(client, "fakelive:0:200", rig_floor)
+        time.sleep(0.8)
+        live = client.get(f"/api/runs/{run['id']}").json()
+        assert live["live"]["frames_per_s"] > 0 and live["live"]["latency_ms"] >= 50
+        assert live["live"]["dropped"] > 0 and live["dropped"] == live["live"]["dropped"]
+        stats = client.get(f"/api/runs/{run['id']}/stats").json()
+        assert stats["dropped"] >= live["live"]["dropped"]
+        assert client.get("/health").json()["runs_active"] == 1
+        stopped = client.post(f"/api/runs/{run['id']}/stop").json()
+        assert stopped["dropped"] > 0
+        assert client.get(f"/api/runs/{run['id']}/stats").status_code == 404
+
+
+def test_crud_functions_work_without_http(tmp_path, rig_floor):
+    with make_client(tmp_path) as client:
+        run = start(client, "fake:30", rig_floor)
+        wait_status(client, run["id"])
+        engine = client.app.state.engine
+        from sqlmodel import Session
+
+        with Session(engine) as session:
+            rows, count = crud.query_poses(session, run_id=run["id"], start=0.5, end=0.9)
+            assert count == 5 and [r.frame for r in rows] == [5, 6, 7, 8, 9]
+            assert crud.count_poses(session, run_id=run["id"]) == 30
+            assert [p.frame for p in crud.iter_poses(session, run_id=run["id"], batch=7)] == list(
+                range(30)
+            )
+
+
+def test_camera_disconnects_are_recorded_as_run_events(tmp_path, rig_floor):
+    with make_client(tmp_path) as client:
+        run = start(client, "fakecam:5", rig_floor)
+        deadline = time.monotonic() + 20
+        while True:
+            kinds = [e["kind"] for e in client.get(f"/api/runs/{run['id']}/events").json()["data"]]
+            if "reconnected" in kinds or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        with client.websocket_connect(f"/ws/poses?run={run['id']}") as ws:
+            assert ws.receive_json()["type"] == "run"
+            assert ws.receive_json()["type"] == "pose"  # frames flow again after the reconnect
+        client.post(f"/api/runs/{run['id']}/stop")
+        events = client.get(f"/api/runs/{run['id']}/events").json()["data"]
+        assert [e["kind"] for e in events] == ["started", "disconnected", "reconnected", "stopped"]
+        assert "camera:0" in events[1]["message"] and events[1]["frame"] is not None
+
+
+def test_a_rig_without_topdown_calibration_is_refused_by_the_real_localizer(tmp_path):
+    pytest.importorskip("groundgazer.localize")
+    from dataclasses import replace
+
+    from groundgazer.floor import default_floor, save_floor
+    from groundgazer.rig import save_rig
+    from server.testing import small_rig
+
+    save_rig(replace(small_rig(), topdown=None), tmp_path / "rig.yaml")
+    save_floor(default_floor(), tmp_path / "floor.yaml")
+    app = create_app(
+        Settings(data_dir=tmp_path / "data", viser_enabled=False),
+        source_factory=fake_source_factory,
+    )
+    with TestClient(app) as client:
+        response = client.post(
+            "/api/runs",
+            json={
+                "source": "fake:3",
+                "rig": str(tmp_path / "rig.yaml"),
+                "floor": str(tmp_path / "floor.yaml"),
+            },
+        )
+        assert response.status_code == 400 and "topdown" in response.json()["detail"]
+        assert client.get("/api/runs").json()["count"] == 0
+
+
+def test_an_image_folder_is_processed_frame_by_frame_and_finishes(tmp_path, rig_floor):
+    import cv2
+
+    from server.testing import fake_image
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k in range(5):
+        cv2.imwrite(str(folder / f"{k:04d}.png"), fake_image(k))
+    (folder / "0005.png").write_bytes(b"truncated")
+    with make_client(tmp_path) as client:
+        run = start(client, str(folder), rig_floor)
+        assert run["name"] == "frames" and "6 images" in run["description"]
+        done = wait_status(client, run["id"])
+        assert (done["status"], done["frames"], done["unreadable"], done["dropped"]) == (
+            "finished",
+            6,
+            1,
+            0,
+        )
+        poses = client.get(f"/api/runs/{run['id']}/poses").json()["data"]
+        assert [p["status"] for p in poses] == ["measured"] * 5 + ["unreadable"]
+        assert poses[1]["t"] == pytest.approx(1 / 8.333333, rel=1e-5)
