@@ -6,6 +6,12 @@ and 99th percentile of |e|, max |e|; x and y reported in millimetres, theta
 in degrees.  Coverage = frames with a pose / frames.  Frames are matched by
 frame number; a truth frame without an estimate counts as a frame without a
 pose.
+
+A *wrong square* is an identity error: the estimate names another square than
+the truth AND is off by more than ``WRONG_SQUARE_MIN_ERROR_M`` (10 mm).  A
+crosshair a fraction of a millimetre from a square's edge may be estimated
+just across it; that is a position error, already in the table, not a wrong
+square (an identity error is off by a whole square, about 167 mm).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ PAPER_TABLE_I = {
     "theta": (-0.05, 0.36, 0.87, 1.30, 1.39),
 }
 STAT_NAMES = ("bias", "mae", "p95", "p99", "max")
+WRONG_SQUARE_MIN_ERROR_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -193,7 +200,8 @@ def compute_errors(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: Fl
         ey.append(est.y_m - true.y_m)
         et.append(wrap_deg(est.theta_deg - true.theta_deg))
         true_square, est_square = _square_of(true, floor), _square_of(est, floor)
-        wrong.append(true_square is not None and est_square is not None and true_square != est_square)
+        squares_differ = true_square is not None and est_square is not None and true_square != est_square
+        wrong.append(squares_differ and float(np.hypot(ex[-1], ey[-1])) > WRONG_SQUARE_MIN_ERROR_M)
         status.append(str(est.status))
     return FrameErrors(
         frame=np.asarray(frames, dtype=np.int64),

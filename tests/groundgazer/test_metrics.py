@@ -18,7 +18,7 @@ def test_table_matches_hand_computed_statistics():
     estimate = [
         pose(0, 1.001, 2.0, -179.0, (6, 12)),
         pose(1, 0.999, 2.0, 179.0, (6, 12)),
-        pose(2, 1.003, 2.0, 178.0, (7, 12)),
+        pose(2, 1.003, 2.0, 178.0, (6, 12)),
         pose(3, None, None, None),
     ]
     table = error_table(truth, estimate)
@@ -28,8 +28,18 @@ def test_table_matches_hand_computed_statistics():
     assert table.x_mm.p95 == pytest.approx(np.percentile([1, 1, 3], 95))
     assert table.theta_deg.bias == pytest.approx((2.0 + 0.0 - 1.0) / 3.0)  # -179 - 179 wraps to +2
     assert table.coverage == pytest.approx(0.75)
-    assert table.wrong_squares == 1
+    assert table.wrong_squares == 0
     assert table.n_frames == 4
+
+
+def test_wrong_square_is_an_identity_error_not_a_border_crossing():
+    truth = [pose(0, 1.0001, 0.5, 0.0, (6, 3)), pose(1, 1.0, 0.5, 0.0, (5, 3))]
+    estimate = [
+        pose(0, 0.9999, 0.5, 0.0, (5, 3)),  # 0.2 mm error just across the border: a position error
+        pose(1, 1.0 + 1 / 6, 0.5, 0.0, (6, 3)),  # a whole square off: an identity error
+    ]
+    errors = compute_errors(truth, estimate)
+    assert errors.wrong_square.tolist() == [False, True]
 
 
 def test_format_shows_paper_table_beside_ours():
