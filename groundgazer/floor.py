@@ -213,7 +213,7 @@ def default_floor(
     Markers sit on white squares so that they are printed on white paper on white,
     coarsely aligned with the lines (``up_deg`` = 90, i.e. the top edge faces +y).
     """
-    markers = []
+    markers: list[Marker] = []
     for j in range(0, rows, marker_every):
         for i in range(0, columns, marker_every):
             ii = i if (i + j) % 2 == 1 else i + 1  # odd squares are white with even_color blue

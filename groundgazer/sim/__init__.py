@@ -1,0 +1,39 @@
+"""The GroundGazer simulator: what the robot's camera sees, with exact ground truth.
+
+    from groundgazer.sim import preset, Simulator, write_dataset
+    sim = Simulator(preset("paper"), seed=0, frames=200)
+    image = sim.render(0)        # (1200, 1920, 3) uint8 BGR
+    pose = sim.truth(0)          # the robot pose at t = 0 / fps
+    sim.rig                      # the true calibration (save_rig writes it)
+
+Modules: ``presets`` (SimConfig, preset), ``trajectory`` (the drive),
+``shading`` (floor surfaces), ``rays`` (viewing rays, sample patterns),
+``laser`` (the crosshair's light), ``render`` (ray casting with supersampling),
+``occlusion`` (objects, intruders), ``effects`` (light, lens, sensor, JPEG),
+``simulator`` (Simulator, FrameTruth), ``dataset`` (write_dataset).
+"""
+
+from __future__ import annotations
+
+from groundgazer.sim.dataset import write_dataset
+from groundgazer.sim.presets import (
+    PRESET_NAMES,
+    SimConfig,
+    SimConfigError,
+    default_camera,
+    default_mount,
+    preset,
+)
+from groundgazer.sim.simulator import FrameTruth, Simulator
+
+__all__ = [
+    "PRESET_NAMES",
+    "FrameTruth",
+    "SimConfig",
+    "SimConfigError",
+    "Simulator",
+    "default_camera",
+    "default_mount",
+    "preset",
+    "write_dataset",
+]

@@ -1,0 +1,326 @@
+"""``Simulator``: frames of a seeded drive over the floor, with exact ground truth.
+
+Frame k is taken at t = k / fps (the centre of its exposure).  Its truth is the
+robot pose T_world_robot at that time; the camera sits on the robot through the
+mount, jittered per frame by vibration (camera only: the laser is rigid on the
+body).  ``render(k)`` is a pure function of (config, seed, k): frames can be
+rendered in any order and from several threads at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundgazer.camera import CameraModel
+from groundgazer.floor import FloorMap, default_floor
+from groundgazer.poses import Pose, PoseStatus
+from groundgazer.rig import Crosshair, Mount, Rig, topdown_from_mount
+from groundgazer.sim import effects
+from groundgazer.sim.laser import LaserSpec
+from groundgazer.sim.occlusion import floor_objects_along, intruder_coverage, intruders_for
+from groundgazer.sim.presets import SimConfig, SimConfigError, resolved_camera
+from groundgazer.sim.rays import ExposureSamples
+from groundgazer.sim.render import FloorRender, FloorRenderer, FloorView
+from groundgazer.sim.shading import FloorShader, SurfaceCodes
+from groundgazer.sim.trajectory import DriveLimits, make_trajectory
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class FrameTruth:
+    """Everything true about one frame.
+
+    ``pose``: the robot pose (crosshair centre, heading); ``crosshair_px`` (2,):
+    the raw pixel where the laser centre (robot origin) appears; ``T_world_camera``
+    (4, 4): camera -> world with this frame's vibration; ``camera``: the intrinsics.
+    Unpacks as ``pose, crosshair_px, T_world_camera, camera``.
+    """
+
+    pose: Pose
+    crosshair_px: np.ndarray
+    T_world_camera: np.ndarray
+    camera: CameraModel
+
+    def __post_init__(self) -> None:
+        crosshair = np.asarray(self.crosshair_px, dtype=np.float64)
+        T = np.asarray(self.T_world_camera, dtype=np.float64)
+        if crosshair.shape != (2,):
+            raise ValueError(f"crosshair_px: expected shape (2,), got {crosshair.shape}")
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_camera: expected shape (4, 4), got {T.shape}")
+        object.__setattr__(self, "crosshair_px", crosshair)
+        object.__setattr__(self, "T_world_camera", T)
+
+    def __iter__(self):
+        return iter((self.pose, self.crosshair_px, self.T_world_camera, self.camera))
+
+    def project_world(self, points_world_m: np.ndarray) -> np.ndarray:
+        """World points ``(N, 3)`` (or floor points ``(N, 2)``, z = 0) -> raw pixels ``(N, 2)`` in this frame."""
+        points = np.asarray(points_world_m, dtype=np.float64)
+        if points.ndim == 1:
+            points = points[None]
+        if points.shape[1] == 2:
+            points = np.hstack([points, np.zeros((len(points), 1))])
+        R, c = self.T_world_camera[:3, :3], self.T_world_camera[:3, 3]
+        return self.camera.project((points - c) @ R)
+
+
+class Simulator:
+    """A simulated drive of ``frames`` frames; see the module docstring.
+
+    Construction is cheap (the camera's rays are computed on the first render
+    and shared between simulators with the same camera).
+    """
+
+    def __init__(self, cfg: SimConfig, *, seed: int = 0, frames: int = 200) -> None:
+        if not isinstance(frames, int | np.integer) or frames <= 0:
+            raise SimConfigError(f"frames: expected a positive integer, got {frames!r}")
+        if not isinstance(seed, int | np.integer) or seed < 0:
+            raise SimConfigError(f"seed: expected a non-negative integer, got {seed!r}")
+        self.cfg = cfg
+        self.seed = int(seed)
+        self.frames = int(frames)
+        self.floor: FloorMap = cfg.floor if cfg.floor is not None else default_floor()
+        self.camera: CameraModel = resolved_camera(cfg)
+        self.mount: Mount = cfg.mount
+        self.fps = float(cfg.fps)
+        limits = DriveLimits(
+            cfg.speed_max_mps, cfg.speed_min_mps, cfg.turn_rate_max_dps, cfg.accel_max_mps2
+        )
+        self.trajectory = make_trajectory(
+            self.floor, limits, margin_m=cfg.edge_margin_m, seed=self.seed
+        )
+        self.objects = floor_objects_along(
+            self.trajectory,
+            per_m=cfg.floor_objects_per_m,
+            offset_m=cfg.floor_object_offset_m,
+            seed=self.seed,
+        )
+        self.intruders = intruders_for(
+            self.frames / self.fps,
+            per_s=cfg.intruders_per_s,
+            duration_range_s=cfg.intruder_duration_s,
+            reach=cfg.intruder_reach,
+            deep_fraction=cfg.intruder_deep_fraction,
+            seed=self.seed,
+        )
+        surface = SurfaceCodes(cfg.supersampling**2)
+        self._samples = ExposureSamples.stratified(cfg.supersampling, cfg.exposure_s)
+        self._renderer = FloorRenderer(self.camera, FloorShader(self.floor, surface), self._samples)
+        self._colour_table = surface.colour_table(
+            {
+                "blue": cfg.blue_bgr,
+                "white": cfg.white_bgr,
+                "ink": cfg.ink_bgr,
+                "background": cfg.background_bgr,
+                "object": cfg.object_bgr,
+            }
+        )
+        self._laser_colours = effects.laser_colours(cfg)
+        self._laser = (
+            LaserSpec(
+                cfg.laser_sigma_white_m, cfg.laser_sigma_blue_m, cfg.laser_arm_m, cfg.laser_fade_m
+            )
+            if cfg.laser
+            else None
+        )
+        self._vignetting: np.ndarray | None = None
+        self._lock = threading.Lock()
+        self.rig = self._true_rig()
+
+    # --------------------------------------------------------------- truth
+    def __len__(self) -> int:
+        return self.frames
+
+    def _check(self, k: int) -> int:
+        if not isinstance(k, int | np.integer) or not 0 <= k < self.frames:
+            raise IndexError(f"frame {k!r} out of range 0..{self.frames - 1}")
+        return int(k)
+
+    def truth(self, k: int) -> Pose:
+        """Ground truth of frame k: the robot pose at t = k / fps, status MEASURED."""
+        k = self._check(k)
+        t = k / self.fps
+        x, y, theta = self.trajectory.pose(t)
+        return Pose(
+            frame=k,
+            t=t,
+            x_m=x,
+            y_m=y,
+            theta_deg=theta,
+            status=PoseStatus.MEASURED,
+            anchored=True,
+            square=self.floor.square_of(np.array([x, y])),
+        )
+
+    def render_truth(self, k: int) -> FrameTruth:
+        """Pose, true crosshair pixel and camera pose (with vibration) of frame k."""
+        pose = self.truth(k)
+        T_world_camera = _T_world_robot(*self.trajectory.pose(pose.t)) @ self._T_robot_camera(
+            pose.frame
+        )
+        R, c = T_world_camera[:3, :3], T_world_camera[:3, 3]
+        origin = np.array([[pose.x_m, pose.y_m, 0.0]])
+        crosshair = self.camera.project((origin - c) @ R)[0]
+        return FrameTruth(
+            pose=pose, crosshair_px=crosshair, T_world_camera=T_world_camera, camera=self.camera
+        )
+
+    def _T_robot_camera(self, k: int) -> np.ndarray:
+        """The mount with frame k's vibration: pitch about robot y, roll about robot x, height change."""
+        T = self.mount.T_robot_camera()
+        cfg = self.cfg
+        if (
+            cfg.vibration_pitch_deg <= 0
+            and cfg.vibration_roll_deg <= 0
+            and cfg.vibration_height_m <= 0
+        ):
+            return T
+        rng = np.random.default_rng([self.seed, int(k), 0x51B])
+        pitch, roll, dz = np.clip(rng.standard_normal(3), -2.5, 2.5) * [
+            cfg.vibration_pitch_deg,
+            cfg.vibration_roll_deg,
+            cfg.vibration_height_m,
+        ]
+        T = T.copy()
+        T[:3, :3] = _rot_x(roll) @ _rot_y(pitch) @ T[:3, :3]
+        T[2, 3] += dz
+        return T
+
+    def _true_rig(self) -> Rig:
+        R, c = (
+            self.mount.R_robot_camera(),
+            np.asarray(self.mount.position_robot_m, dtype=np.float64),
+        )
+        expected = self.camera.project(((np.zeros(3) - c) @ R)[None])[0]
+        width, height = self.camera.size
+        in_view = (
+            np.all(np.isfinite(expected)) and 0 <= expected[0] < width and 0 <= expected[1] < height
+        )
+        if not in_view:
+            raise SimConfigError(
+                "mount: the robot origin (crosshair centre) is not in the camera's view "
+                f"(it projects to {np.round(expected, 1).tolist()} in a {width}x{height} image)"
+            )
+        crosshair = Crosshair(
+            mode="laser" if self.cfg.laser else "virtual",
+            expected_px=(float(expected[0]), float(expected[1])),
+            search_radius_px=self.cfg.crosshair_search_radius_px,
+        )
+        return Rig(
+            camera=self.camera,
+            topdown=topdown_from_mount(self.mount),
+            crosshair=crosshair,
+            mount=self.mount,
+            source="simulator",
+        )
+
+    # --------------------------------------------------------------- frames
+    def render(self, k: int) -> np.ndarray:
+        """Frame k: ``(H, W, 3)`` uint8 BGR with all of the preset's effects (JPEG round trip included)."""
+        truth = self.render_truth(k)
+        rng = np.random.default_rng([self.seed, truth.pose.frame, 0xF7A])
+        floor = self._renderer.render(
+            self.floor_view(truth),
+            laser=self._laser,
+            objects=self.objects,
+            jitter_offset=float(rng.uniform()),
+        )
+        image = self._light_at_the_sensor(floor, truth.pose.t, rng)
+        return self._camera_pipeline(image, rng)
+
+    def _light_at_the_sensor(
+        self, floor: FloorRender, t: float, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Surface colours under the room light, plus laser and intruders, through the lens: float BGR."""
+        cfg = self.cfg
+        size = self.camera.size
+        image = self._colour_table.take(floor.code_sums.astype(np.int64), axis=0)  # (H, W, 3)
+        light = effects.illumination_field(
+            size, amplitude=cfg.light_unevenness, drift_hz=cfg.light_drift_hz, t=t, seed=self.seed
+        )
+        vignetting = self._vignetting_field()
+        # Room light and lens fall-off act on the floor; the laser only sees the lens.
+        if light is not None and vignetting is not None:
+            gain = light * vignetting
+        else:
+            gain = light if light is not None else vignetting
+        if gain is not None:
+            image *= gain[..., None]
+        if floor.laser_index.size:
+            speckle = effects.speckle_factors(floor.laser_index, size, cfg.speckle_contrast, rng)
+            if vignetting is not None:
+                speckle *= vignetting.reshape(-1)[floor.laser_index]
+            added = (floor.laser_light @ self._laser_colours) * speckle[:, None]
+            image.reshape(-1, 3)[floor.laser_index] += added
+        intruding = intruder_coverage(self.intruders, t, size)
+        if intruding is not None:
+            effects.blend_intruders(image, intruding[0], gain, shade=intruding[1])
+        return effects.lens_blur(image, cfg.lens_blur_px)
+
+    def _camera_pipeline(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Sensor (colour filter array, noise), demosaicing, 8 bits and JPEG: uint8 BGR."""
+        cfg = self.cfg
+        if cfg.bayer:
+            raw = effects.mosaic_rggb(image)
+            effects.add_sensor_noise(
+                raw, read_dn=cfg.read_noise_dn, shot_dn=cfg.shot_noise_dn, rng=rng
+            )
+            frame = effects.demosaic(effects.to_uint8(raw))
+        else:
+            effects.add_sensor_noise(
+                image, read_dn=cfg.read_noise_dn, shot_dn=cfg.shot_noise_dn, rng=rng
+            )
+            frame = effects.to_uint8(image)
+        if cfg.jpeg_quality is not None:
+            frame = effects.jpeg_round_trip(frame, cfg.jpeg_quality)
+        return frame
+
+    def floor_view(self, truth: FrameTruth) -> FloorView:
+        """The geometry the renderer needs for a frame: camera pose, robot pose and velocity."""
+        x, y, theta_deg = self.trajectory.pose(truth.pose.t)
+        vx, vy, omega_dps = self.trajectory.velocity(truth.pose.t)
+        return FloorView(
+            R_world_camera=truth.T_world_camera[:3, :3],
+            camera_position_m=truth.T_world_camera[:3, 3],
+            robot_xy_m=np.array([x, y]),
+            theta_rad=math.radians(theta_deg),
+            velocity=(vx, vy, math.radians(omega_dps)),
+            square_size_m=self.floor.square_size_m,
+        )
+
+    def _vignetting_field(self) -> np.ndarray | None:
+        if self.cfg.vignetting <= 0:
+            return None
+        with self._lock:
+            if self._vignetting is None:
+                self._vignetting = effects.vignetting_field(
+                    self._renderer.rays.cos_off_axis, self.cfg.vignetting
+                )
+        return self._vignetting
+
+
+def _T_world_robot(x_m: float, y_m: float, theta_deg: float) -> np.ndarray:
+    T = np.eye(4)
+    a = math.radians(theta_deg)
+    T[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+    T[0, 3], T[1, 3] = x_m, y_m
+    return T
+
+
+def _rot_x(angle_deg: float) -> np.ndarray:
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_y(angle_deg: float) -> np.ndarray:
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
