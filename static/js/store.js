@@ -1,0 +1,103 @@
+// A run's poses as growable typed columns, ordered by frame (NaN where a frame has no pose).
+
+export const STATUSES = ["measured", "tracked", "predicted", "lost", "unreadable"];
+export const STATUS_COLORS = {
+  measured: "#22c55e",
+  tracked: "#0f766e",
+  predicted: "#f59e0b",
+  lost: "#dc2626",
+  unreadable: "#64748b",
+};
+const STATUS_CODE = Object.fromEntries(STATUSES.map((s, i) => [s, i]));
+
+export class PoseStore {
+  constructor(capacity = 1024) {
+    this.length = 0;
+    this.version = 0; // bumps on every change (plots redraw when it moves)
+    this._alloc(capacity);
+  }
+
+  _alloc(capacity) {
+    const old = this.length ? this : null;
+    const grow = (Type, prev) => {
+      const next = new Type(capacity);
+      if (prev) next.set(prev.subarray(0, this.length));
+      return next;
+    };
+    this.frame = grow(Int32Array, old && this.frame);
+    this.t = grow(Float64Array, old && this.t);
+    this.x = grow(Float64Array, old && this.x);
+    this.y = grow(Float64Array, old && this.y);
+    this.theta = grow(Float64Array, old && this.theta);
+    this.status = grow(Uint8Array, old && this.status);
+    this.anchored = grow(Uint8Array, old && this.anchored);
+    this.capacity = capacity;
+  }
+
+  clear() {
+    this.length = 0;
+    this.version++;
+  }
+
+  get lastFrame() { return this.length ? this.frame[this.length - 1] : -1; }
+  get lastT() { return this.length ? this.t[this.length - 1] : null; }
+
+  /** Index of the row with this frame, or -(insertion point) - 1. */
+  find(frame) {
+    let lo = 0, hi = this.length - 1;
+    while (lo <= hi) {
+      const mid = (lo + hi) >> 1;
+      const f = this.frame[mid];
+      if (f === frame) return mid;
+      if (f < frame) lo = mid + 1; else hi = mid - 1;
+    }
+    return -lo - 1;
+  }
+
+  _write(i, p) {
+    this.frame[i] = p.frame;
+    this.t[i] = p.t;
+    this.x[i] = p.x_m ?? NaN;
+    this.y[i] = p.y_m ?? NaN;
+    this.theta[i] = p.theta_deg ?? NaN;
+    this.status[i] = STATUS_CODE[p.status] ?? 3;
+    this.anchored[i] = p.anchored === false ? 0 : 1;
+  }
+
+  /** Add or replace poses (objects with the CSV fields); appending in frame order is O(1) each. */
+  upsert(poses) {
+    if (!poses.length) return;
+    if (this.length + poses.length > this.capacity) {
+      this._alloc(Math.max(this.capacity * 2, this.length + poses.length));
+    }
+    for (const p of poses) {
+      if (this.length === 0 || p.frame > this.frame[this.length - 1]) {
+        this._write(this.length++, p);
+        continue;
+      }
+      const i = this.find(p.frame);
+      if (i >= 0) { this._write(i, p); continue; }
+      const at = -i - 1; // rare: a late row in the middle
+      for (const col of [this.frame, this.t, this.x, this.y, this.theta, this.status, this.anchored]) {
+        col.copyWithin(at + 1, at, this.length);
+      }
+      this._write(at, p);
+      this.length++;
+    }
+    this.version++;
+  }
+
+  /** Take over another store's rows (a reloaded history) without changing identity. */
+  adopt(other) {
+    for (const key of ["frame", "t", "x", "y", "theta", "status", "anchored", "capacity", "length"]) this[key] = other[key];
+    this.version++;
+  }
+
+  statusName(i) { return STATUSES[this.status[i]]; }
+
+  /** The last row that has a position, or -1. */
+  lastWithPose() {
+    for (let i = this.length - 1; i >= 0; i--) if (!Number.isNaN(this.x[i])) return i;
+    return -1;
+  }
+}
