@@ -82,19 +82,30 @@ def default_cache_dir() -> Path:
 
 def dataset_for(preset: str, *, frames: int, seed: int, cache_dir: Path, progress: bool) -> Path:
     """Render the preset's drive once; later runs reuse it (keyed by preset, frames, seed and version)."""
-    from groundgazer import __version__
     from groundgazer.sim import preset as sim_preset
     from groundgazer.sim import write_dataset
 
     out = cache_dir / f"{preset}-f{frames}-s{seed}"
     stamp = out / "bench.json"
-    key = {"preset": preset, "frames": frames, "seed": seed, "version": __version__}
+    key = {"preset": preset, "frames": frames, "seed": seed, "simulator": _simulator_fingerprint()}
     if stamp.is_file() and json.loads(stamp.read_text()) == key:
         return out
     log.info("rendering %d frames of preset %s (seed %d) into %s", frames, preset, seed, out)
     write_dataset(out, sim_preset(preset), frames=frames, seed=seed, progress=progress)
     stamp.write_text(json.dumps(key))
     return out
+
+
+def _simulator_fingerprint() -> str:
+    """A hash of the simulator's source, so a changed renderer never reuses stale cached frames."""
+    import hashlib
+
+    import groundgazer.sim
+
+    digest = hashlib.sha256()
+    for path in sorted(Path(groundgazer.sim.__file__).parent.glob("*.py")):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def run_preset(preset: str, *, frames: int, seed: int, cache_dir: Path, progress: bool = True) -> PresetResult:

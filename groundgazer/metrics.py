@@ -182,7 +182,13 @@ def compute_errors(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: Fl
     derived from positions where a pose row has no square columns.
     """
     by_frame = {pose.frame: pose for pose in estimate}
-    frames, times, ex, ey, et, wrong, status = [], [], [], [], [], [], []
+    frames: list[int] = []
+    times: list[float] = []
+    ex: list[float] = []
+    ey: list[float] = []
+    et: list[float] = []
+    wrong: list[bool] = []
+    status: list[str] = []
     for true in truth:
         if not true.has_pose:
             continue
@@ -196,9 +202,9 @@ def compute_errors(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: Fl
             wrong.append(False)
             status.append(str(est.status) if est is not None else "missing")
             continue
-        ex.append(est.x_m - true.x_m)
-        ey.append(est.y_m - true.y_m)
-        et.append(wrap_deg(est.theta_deg - true.theta_deg))
+        ex.append(float(est.x_m) - float(true.x_m))  # type: ignore[arg-type]  # has_pose checked above
+        ey.append(float(est.y_m) - float(true.y_m))  # type: ignore[arg-type]
+        et.append(float(wrap_deg(float(est.theta_deg) - float(true.theta_deg))))  # type: ignore[arg-type]
         true_square, est_square = _square_of(true, floor), _square_of(est, floor)
         squares_differ = true_square is not None and est_square is not None and true_square != est_square
         wrong.append(squares_differ and float(np.hypot(ex[-1], ey[-1])) > WRONG_SQUARE_MIN_ERROR_M)
