@@ -1,0 +1,521 @@
+"""Top-down calibration: the robot frame's place in the image, from ONE frame taken at heading 90 deg.
+
+Writes ``topdown.H_robot_normalized`` (undistorted normalized camera coordinates
+-> robot floor metres; robot origin = the crosshair centre, robot +x = world +y
+at heading 90 deg, robot +y = world -x), ``crosshair.expected_px`` and, for a
+laser rig, the measured directions of the laser arms in the robot frame
+(section ``laser``: ``x_arm_deg``, ``y_arm_deg``; ideally 0 and 90).
+
+How (the paper maps the four corners of the crosshair's square by hand,
+section "Image transformation"; here the frame itself is enough):
+
+1. laser mode: find the crosshair roughly (the laser signal of
+   ``localize.crosshair`` over the whole frame, two RANSAC lines near its
+   centre); virtual mode: the given pixel;
+2. find the crosshair's square: chessboard saddle points (Hessian determinant at
+   a scale where QR modules blur away), the smallest valid quadrilateral of
+   them that contains the crosshair; or the four corners given by hand;
+3. grow: a homography from those four corners predicts the neighbours, which are
+   refined with cornerSubPix and refitted (two rings: ~25 corners);
+4. provisional robot frame (origin at the rough crosshair, x along the grid
+   direction that points forward: a decoded marker's top edge -- markers face
+   world +y = forward at heading 90 -- or else image up), then the localizer's
+   own measurement gives the precise crosshair; the final frame puts the origin
+   there.  Step 4 runs twice.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from groundgazer.camera import CameraModel
+from groundgazer.errors import CalibrationError
+from groundgazer.floor import FloorMap
+from groundgazer.geometry import apply_homography
+from groundgazer.localize.config import LocalizerConfig
+from groundgazer.localize.corners import (
+    QUADRANT_OFFSET,
+    candidates_from_quadrants,
+    fit_lattice_homography,
+    refine_corners,
+)
+from groundgazer.localize.crosshair import DEFAULT_FLOOR_BGR, laser_coefficients
+from groundgazer.localize.identity import align_to_marker
+from groundgazer.localize.markers import detect_markers
+from groundgazer.localize.measure import RigRegions, measure_frame
+from groundgazer.rig import Crosshair, Rig, TopDown
+
+log = logging.getLogger(__name__)
+
+_QUADRANT_STEPS = (
+    np.array([[0, 0], [1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * QUADRANT_OFFSET
+)
+
+
+@dataclass(frozen=True)
+class TopDownCalibration:
+    """The result: the updated rig, and what was found (raw pixels) for reports and overlays."""
+
+    rig: Rig
+    crosshair_px: np.ndarray  # (2,)
+    square_corners_px: np.ndarray  # (4,2) the crosshair square as found (or given)
+    corners_px: np.ndarray  # (N,2) all corners in the final fit
+    residual_px: float
+    forward_from: str  # "marker" or "image-up"
+
+
+def calibrate_topdown(
+    image: np.ndarray,
+    rig: Rig,
+    floor: FloorMap,
+    *,
+    corners_px: np.ndarray | None = None,
+    virtual_px: tuple[float, float] | None = None,
+) -> TopDownCalibration:
+    """Calibrate ``rig``'s top-down mapping from one BGR frame at heading 90 deg (see module docstring).
+
+    ``corners_px`` (4,2): the crosshair square's corners in raw pixels, in any
+    order (they are sorted around their centre).  ``virtual_px``: use a virtual
+    crosshair at this raw pixel instead of the laser.  Raises CalibrationError
+    with a one-line reason when the frame does not show what is needed.
+    """
+    if image is None or image.ndim != 3 or image.shape[2] != 3:
+        raise CalibrationError("expected a colour (BGR) image")
+    camera = rig.camera
+    if (image.shape[1], image.shape[0]) != camera.size:
+        raise CalibrationError(
+            f"image is {image.shape[1]}x{image.shape[0]} but the rig's camera is {camera.width}x{camera.height}"
+        )
+    if virtual_px is not None:
+        seed = np.asarray(virtual_px, dtype=np.float64)
+        mode = "virtual"
+    else:
+        seed = find_laser_seed(image)
+        mode = "laser"
+    if corners_px is not None:
+        square = _refine_given_corners(
+            image, np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
+        )
+    else:
+        square = find_crosshair_square(image, seed)
+    square = _order_square(square, camera)
+    if not _inside(seed, square):
+        raise CalibrationError("the crosshair centre is not inside the square's four corners")
+    H_normalized_lattice = _grow_lattice(image, camera, square)
+    seed_lattice = apply_homography(
+        np.linalg.inv(H_normalized_lattice), camera.undistort_normalized(seed[None])
+    )[0]
+    forward, forward_from = _forward_axis(
+        image, rig, floor, H_normalized_lattice, seed_lattice, mode
+    )
+    s = floor.square_size_m
+    current = _rig_with(
+        rig,
+        H_normalized_lattice,
+        seed_lattice,
+        forward,
+        s,
+        mode=mode,
+        expected_px=seed if mode == "virtual" else None,
+    )
+    config = LocalizerConfig()
+    result_rig, crosshair_px, corners, residual = current, seed, np.zeros((0, 2)), float("nan")
+    for _ in range(2):
+        regions = RigRegions.build(current, floor, config)
+        m = measure_frame(image, current, regions, config, square_m=s)
+        if m.homography is None or m.corners is None:
+            raise CalibrationError("too few chessboard corners around the crosshair")
+        if m.centre_lattice is None:
+            raise CalibrationError("the laser crosshair was not found near its rough position")
+        # the measurement's lattice axis p is within 45 deg of the current robot +x (= forward)
+        heading = m.heading_chessboard_deg if m.heading_chessboard_deg is not None else 0.0
+        turns = int(np.round(heading / 90.0)) % 4
+        forward = np.round([np.cos(np.deg2rad(90 * turns)), np.sin(np.deg2rad(90 * turns))])
+        H = m.homography.H_normalized_lattice
+        laser = None
+        if mode == "laser" and m.crosshair is not None:
+            base = np.rad2deg(np.arctan2(forward[1], forward[0]))
+            laser = {
+                "x_arm_deg": float(_wrap(m.crosshair.arm_x.angle_deg - base)),
+                "y_arm_deg": float(_wrap(m.crosshair.arm_y.angle_deg - base)),
+            }
+        current = _rig_with(
+            rig,
+            H,
+            m.centre_lattice,
+            forward,
+            s,
+            mode=mode,
+            expected_px=seed if mode == "virtual" else None,
+            laser=laser,
+        )
+        crosshair_px = camera.distort_normalized(apply_homography(H, m.centre_lattice[None]))[0]
+        corners, residual = m.corners.px, m.homography.residual_px
+        result_rig = current
+    return TopDownCalibration(result_rig, crosshair_px, square, corners, residual, forward_from)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + 180.0) % 360.0 - 180.0
+
+
+# ------------------------------------------------------------------ crosshair
+def find_laser_seed(image: np.ndarray, *, min_pixels: int = 200) -> np.ndarray:
+    """Rough raw pixel of the laser crosshair centre: laser-signal mask, two RANSAC lines, intersection."""
+    small = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA).astype(np.float32)
+    a, b = laser_coefficients(*DEFAULT_FLOOR_BGR)
+    signal = small[..., 1] - a * small[..., 2] - b * small[..., 0]
+    threshold = max(12.0, float(np.percentile(signal, 99.5)) * 0.5)
+    v, u = np.nonzero(signal > threshold)
+    if len(u) < min_pixels // 4:
+        raise CalibrationError(
+            "no laser crosshair in the image (nothing green enough); use --virtual for a rig without laser"
+        )
+    points = np.column_stack([u, v]).astype(np.float64)
+    centre = np.median(points, axis=0)
+    rng = np.random.default_rng(0)
+    lines = []
+    remaining = points[np.linalg.norm(points - centre, axis=1) < 200]
+    for _ in range(2):
+        line = _ransac_line(remaining, rng, tolerance=3.0)
+        if line is None:
+            raise CalibrationError("the laser crosshair's two lines were not found")
+        point, direction, inliers = line
+        lines.append((point, direction))
+        remaining = remaining[~inliers]
+    (p1, d1), (p2, d2) = lines
+    A = np.column_stack([d1, -d2])
+    if abs(np.linalg.det(A)) < 0.3:
+        raise CalibrationError(
+            "the laser lines found are nearly parallel; is the crosshair in view?"
+        )
+    t = np.linalg.solve(A, p2 - p1)
+    seed_small = p1 + t[0] * d1
+    # half-resolution pixel -> full-resolution pixel (OpenCV pixel centres)
+    return seed_small * 2.0 + 0.5
+
+
+def _ransac_line(
+    points: np.ndarray, rng: np.random.Generator, *, tolerance: float, trials: int = 300
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    if len(points) < 20:
+        return None
+    best = None
+    best_count = 0
+    for _ in range(trials):
+        i, j = rng.choice(len(points), 2, replace=False)
+        d = points[j] - points[i]
+        n = np.linalg.norm(d)
+        if n < 10:
+            continue
+        d /= n
+        normal = np.array([-d[1], d[0]])
+        inliers = np.abs((points - points[i]) @ normal) < tolerance
+        count = int(inliers.sum())
+        if count > best_count:
+            best, best_count = (points[i], d, inliers), count
+    if best is None or best_count < 20:
+        return None
+    point, _, inliers = best
+    sel = points[inliers]
+    centre = sel.mean(axis=0)
+    _, _, vt = np.linalg.svd(sel - centre)
+    direction = vt[0]
+    normal = np.array([-direction[1], direction[0]])
+    inliers = np.abs((points - centre) @ normal) < tolerance
+    return centre, direction, inliers
+
+
+# ---------------------------------------------------------------- the square
+def find_crosshair_square(
+    image: np.ndarray, seed_px: np.ndarray, *, radius_px: int = 600
+) -> np.ndarray:
+    """The four raw-pixel corners of the chessboard square that contains ``seed_px`` (unordered)."""
+    saddles = chessboard_saddles(image, seed_px, radius_px=radius_px)
+    if len(saddles) < 4:
+        raise CalibrationError("no chessboard corners found around the crosshair")
+    order = np.argsort(np.linalg.norm(saddles - seed_px, axis=1))
+    near = saddles[order[:10]]
+    best, best_area = None, np.inf
+    for quad in itertools.combinations(range(len(near)), 4):
+        pts = near[list(quad)]
+        ordered = _sort_around(pts)
+        if not _convex(ordered) or not _inside(seed_px, ordered):
+            continue
+        sides = np.linalg.norm(ordered - np.roll(ordered, -1, axis=0), axis=1)
+        if sides.min() < 8 or sides.max() > 3.0 * sides.min():
+            continue
+        if not _uniform_inside(image, ordered):
+            continue
+        area = _area(ordered)
+        if area < best_area:
+            best, best_area = ordered, area
+    if best is None:
+        raise CalibrationError(
+            "could not find the square around the crosshair; give its corners with --corners"
+        )
+    return _refine_given_corners(image, best)
+
+
+def chessboard_saddles(image: np.ndarray, centre_px: np.ndarray, *, radius_px: int) -> np.ndarray:
+    """Raw pixels of chessboard X-corners within ``radius_px`` of ``centre_px`` (Hessian saddles at 1/4 scale)."""
+    h, w = image.shape[:2]
+    x0, y0 = max(0, int(centre_px[0]) - radius_px), max(0, int(centre_px[1]) - radius_px)
+    x1, y1 = min(w, int(centre_px[0]) + radius_px), min(h, int(centre_px[1]) + radius_px)
+    red = np.ascontiguousarray(image[y0:y1, x0:x1, 2])
+    small = cv2.resize(red, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA).astype(np.float32)
+    smooth = cv2.GaussianBlur(small, (0, 0), 2.0)
+    dxx = cv2.Sobel(smooth, cv2.CV_32F, 2, 0, ksize=3)
+    dyy = cv2.Sobel(smooth, cv2.CV_32F, 0, 2, ksize=3)
+    dxy = cv2.Sobel(smooth, cv2.CV_32F, 1, 1, ksize=3)
+    strength = -(dxx * dyy - dxy * dxy)
+    peak = cv2.dilate(strength, np.ones((7, 7), np.uint8))
+    ys, xs = np.nonzero((strength >= peak) & (strength > 0.15 * float(strength.max())))
+    if len(xs) == 0:
+        return np.zeros((0, 2))
+    small_px = np.column_stack([xs, ys]).astype(np.float64)
+    raw = small_px * 4.0 + 1.5 + np.array([x0, y0])
+    return _refine_given_corners(image, raw, drop_failed=True)
+
+
+def _refine_given_corners(
+    image: np.ndarray, corners_px: np.ndarray, *, drop_failed: bool = False
+) -> np.ndarray:
+    red = np.ascontiguousarray(image[..., 2])
+    out = []
+    spacing = _typical_spacing(corners_px) if len(corners_px) >= 2 else 100.0
+    half = int(np.clip(0.07 * spacing, 4, 14))
+    h, w = red.shape
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 0.01)
+    for p in corners_px:
+        if not (half + 2 <= p[0] < w - half - 2 and half + 2 <= p[1] < h - half - 2):
+            if drop_failed:
+                continue
+            raise CalibrationError(f"corner {p.round(1).tolist()} is too close to the image border")
+        q = cv2.cornerSubPix(
+            red, p.reshape(1, 1, 2).astype(np.float32), (half, half), (-1, -1), criteria
+        )
+        q = q.reshape(2).astype(np.float64)
+        if drop_failed and np.linalg.norm(q - p) > 2 * half:
+            continue
+        out.append(q)
+    return np.array(out).reshape(-1, 2)
+
+
+def _typical_spacing(points: np.ndarray) -> float:
+    if len(points) < 2:
+        return 100.0
+    d = np.linalg.norm(points[:, None] - points[None], axis=2)
+    d[d == 0] = np.inf
+    return float(np.median(d.min(axis=1)))
+
+
+def _sort_around(points: np.ndarray) -> np.ndarray:
+    c = points.mean(axis=0)
+    angles = np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0])
+    return points[np.argsort(angles)]
+
+
+def _area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _convex(poly: np.ndarray) -> bool:
+    d = np.roll(poly, -1, axis=0) - poly
+    cross = d[:, 0] * np.roll(d, -1, axis=0)[:, 1] - d[:, 1] * np.roll(d, -1, axis=0)[:, 0]
+    return bool(np.all(cross > 0) or np.all(cross < 0))
+
+
+def _inside(point: np.ndarray, poly: np.ndarray) -> bool:
+    return (
+        cv2.pointPolygonTest(
+            poly.astype(np.float32).reshape(-1, 1, 2), (float(point[0]), float(point[1])), False
+        )
+        > 0
+    )
+
+
+def _uniform_inside(image: np.ndarray, quad: np.ndarray) -> bool:
+    """Points inside near the corners have one colour; points across the edges (the four
+    edge neighbours) the other."""
+    c = quad.mean(axis=0)
+    inner = quad + 0.2 * (c - quad)
+    mids = 0.5 * (quad + np.roll(quad, -1, axis=0))
+    outer = mids + 0.25 * (mids - c)
+    red = image[..., 2]
+    h, w = red.shape
+
+    def sample(pts: np.ndarray) -> np.ndarray | None:
+        ij = np.round(pts).astype(int)
+        if (
+            np.any(ij[:, 0] < 0)
+            or np.any(ij[:, 1] < 0)
+            or np.any(ij[:, 0] >= w)
+            or np.any(ij[:, 1] >= h)
+        ):
+            return None
+        return red[ij[:, 1], ij[:, 0]].astype(np.float64)
+
+    a, b = sample(inner), sample(outer)
+    if a is None or b is None:
+        return False
+    contrast = abs(a.mean() - b.mean())
+    return bool(contrast > 40 and np.ptp(a) < 0.5 * contrast and np.ptp(b) < 0.5 * contrast)
+
+
+def _order_square(square: np.ndarray, camera: CameraModel) -> np.ndarray:
+    """Sort the four corners so that lattice (0,0), (1,0), (1,1), (0,1) run counter-clockwise on the floor.
+
+    A camera seeing the floor from above mirrors it in (x/z, y/z) (image y points
+    down), so counter-clockwise on the floor is a negative shoelace area there.
+    """
+    ordered = _sort_around(square)
+    normalized = camera.undistort_normalized(ordered)
+    if not np.isfinite(normalized).all():
+        raise CalibrationError("a corner of the square is outside the camera model's valid range")
+    if _area(normalized) > 0:
+        ordered = ordered[::-1]
+    return ordered
+
+
+def _grow_lattice(
+    image: np.ndarray, camera: CameraModel, square_px: np.ndarray, *, rings: int = 2
+) -> np.ndarray:
+    """H_normalized_lattice from the crosshair square's corners, grown to ``rings`` rings of neighbours."""
+    lattice4 = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
+    H, _ = cv2.findHomography(lattice4, camera.undistort_normalized(square_px), 0)
+    if H is None:
+        raise CalibrationError("the square's four corners do not define a homography")
+    config = LocalizerConfig()
+    for ring in range(1, rings + 1):
+        idx = np.array(
+            [(p, q) for p in range(-ring, ring + 2) for q in range(-ring, ring + 2)], dtype=np.int64
+        )
+        points = (idx[:, None, :] + _QUADRANT_STEPS[None]).reshape(-1, 2)
+        px = camera.distort_normalized(apply_homography(H, points)).reshape(-1, 5, 2)
+        candidates = candidates_from_quadrants(
+            idx, px, window_frac=config.corner_window_frac, window_px=config.corner_window_px
+        )
+        refined, _ = refine_corners(
+            image, candidates, camera, max_shift_frac=0.6, min_contrast=config.saddle_min_contrast
+        )
+        fit = fit_lattice_homography(refined, camera, min_corners=4, outlier_px=1.0)
+        if fit is None:
+            raise CalibrationError(
+                "the chessboard around the crosshair could not be followed (too few corners)"
+            )
+        H = fit.H_normalized_lattice
+    return H
+
+
+def _forward_axis(
+    image: np.ndarray,
+    rig: Rig,
+    floor: FloorMap,
+    H_normalized_lattice: np.ndarray,
+    seed_lattice: np.ndarray,
+    mode: str,
+) -> tuple[np.ndarray, str]:
+    """Lattice unit vector of robot +x (= world +y at heading 90 deg): from a marker, else image up."""
+    camera = rig.camera
+    directions = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    base = camera.distort_normalized(apply_homography(H_normalized_lattice, seed_lattice[None]))[0]
+    tips = camera.distort_normalized(
+        apply_homography(H_normalized_lattice, seed_lattice + 0.2 * directions)
+    )
+    ups = [float(-(tip - base)[1] / max(np.linalg.norm(tip - base), 1e-9)) for tip in tips]
+    image_up = directions[int(np.argmax(ups))]
+    provisional = _rig_with(
+        rig,
+        H_normalized_lattice,
+        seed_lattice,
+        image_up,
+        floor.square_size_m,
+        mode=mode,
+        expected_px=None,
+    )
+    regions = RigRegions.build(provisional, floor, LocalizerConfig())
+    H_lattice_normalized = np.linalg.inv(H_normalized_lattice)
+    for detection in detect_markers(image, floor=floor, rig=provisional, window=regions.markers):
+        alignment = align_to_marker(
+            detection, H_lattice_normalized=H_lattice_normalized, camera=camera, floor=floor
+        )
+        if alignment is None:
+            continue
+        # world = R lattice  =>  lattice direction of world +y = R^T (0, 1)
+        forward = alignment.rotation.T @ np.array([0.0, 1.0])
+        if not np.allclose(forward, image_up):
+            log.warning(
+                "marker %s says forward is lattice %s, image up says %s; trusting the marker",
+                detection.payload,
+                forward.tolist(),
+                image_up.tolist(),
+            )
+        return forward, "marker"
+    return image_up, "image-up"
+
+
+def _rig_with(
+    rig: Rig,
+    H_normalized_lattice: np.ndarray,
+    origin_lattice: np.ndarray,
+    forward: np.ndarray,
+    square_m: float,
+    *,
+    mode: str,
+    expected_px: np.ndarray | None,
+    laser: dict | None = None,
+) -> Rig:
+    """The rig with robot origin at ``origin_lattice`` and robot +x along lattice ``forward``."""
+    f = np.asarray(forward, dtype=np.float64)
+    f = f / np.linalg.norm(f)
+    left = np.array([-f[1], f[0]])
+    M = square_m * np.vstack([f, left])  # robot = M (lattice - origin)
+    H_robot_lattice = np.eye(3)
+    H_robot_lattice[:2, :2] = M
+    H_robot_lattice[:2, 2] = -M @ np.asarray(origin_lattice, dtype=np.float64)
+    H_robot_normalized = H_robot_lattice @ np.linalg.inv(H_normalized_lattice)
+    H_robot_normalized = H_robot_normalized / H_robot_normalized[2, 2]
+    old = rig.topdown
+    topdown = (
+        TopDown(H_robot_normalized, px_per_m=old.px_per_m, size_px=old.size_px)
+        if old
+        else TopDown(H_robot_normalized)
+    )
+    origin_px = rig.camera.distort_normalized(
+        apply_homography(np.linalg.inv(H_robot_normalized), np.zeros((1, 2)))
+    )[0]
+    expected = expected_px if expected_px is not None else origin_px
+    crosshair = Crosshair(
+        mode=mode,
+        expected_px=(float(expected[0]), float(expected[1])),
+        search_radius_px=rig.crosshair.search_radius_px,
+    )
+    extra = dict(rig.extra)
+    if laser is not None:
+        extra["laser"] = laser
+    elif mode == "virtual":
+        extra.pop("laser", None)
+    return Rig(
+        camera=rig.camera,
+        topdown=topdown,
+        crosshair=crosshair,
+        mount=rig.mount,
+        extra=extra,
+        source=rig.source,
+    )
+
+
+__all__ = [
+    "TopDownCalibration",
+    "calibrate_topdown",
+    "chessboard_saddles",
+    "find_crosshair_square",
+    "find_laser_seed",
+]

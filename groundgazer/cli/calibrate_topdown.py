@@ -1,0 +1,88 @@
+"""``groundgazer calibrate topdown IMAGE --rig R --floor F -o R [--corners ...] [--virtual u,v]``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from groundgazer.errors import CalibrationError
+from groundgazer.floor import load_floor
+from groundgazer.rig import load_rig, save_rig
+from groundgazer.sources import decode_image
+
+EPILOG = """\
+Take IMAGE with the robot standing at heading 90 deg (its forward axis along
+the floor's +y, i.e. along the grid columns towards increasing rows), the laser
+crosshair inside a square.  The command finds the crosshair and its square
+itself, fits ~25 corners around it, and writes topdown.H_robot_normalized
+(robot origin = crosshair centre, robot +x = world +y, robot +y = world -x),
+crosshair.expected_px and the laser arms' directions (section laser) into the
+output rig; all other sections are kept.
+
+--corners u1,v1,u2,v2,u3,v3,u4,v4: the four corners of the crosshair's square
+in raw-image pixels, in any order (they are sorted around their centre and
+refined to sub-pixel).  --virtual u,v: a rig without laser; the raw pixel
+(u, v) becomes the fixed crosshair position.
+"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "topdown",
+        help="calibrate the camera's view of the floor from one frame at heading 90 deg",
+        description="Find the crosshair's square in one frame and write the rig's top-down calibration.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("image", metavar="IMAGE", help="one raw frame taken at heading 90 deg")
+    parser.add_argument("--rig", required=True, help="rig.yaml with the camera intrinsics")
+    parser.add_argument("--floor", required=True, help="floor.yaml (square size, markers)")
+    parser.add_argument(
+        "-o", "--output", required=True, metavar="RIG", help="rig file to write (may be --rig)"
+    )
+    parser.add_argument(
+        "--corners", metavar="u1,v1,...,u4,v4", help="the crosshair square's four corners by hand"
+    )
+    parser.add_argument(
+        "--virtual", metavar="u,v", help="virtual crosshair at this raw pixel (no laser)"
+    )
+    parser.set_defaults(func=run)
+
+
+def _numbers(text: str, count: int, name: str) -> np.ndarray:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise CalibrationError(
+            f"{name}: expected {count} comma-separated numbers, got {text!r}"
+        ) from None
+    if len(values) != count:
+        raise CalibrationError(
+            f"{name}: expected {count} comma-separated numbers, got {len(values)}"
+        )
+    return np.array(values)
+
+
+def run(args: argparse.Namespace) -> int:
+    from groundgazer.calibrate.topdown import calibrate_topdown
+
+    rig = load_rig(args.rig)
+    floor = load_floor(args.floor)
+    path = Path(args.image)
+    if not path.is_file():
+        raise CalibrationError(f"{path}: file not found")
+    image = decode_image(path.read_bytes())
+    if image is None:
+        raise CalibrationError(f"{path}: not a decodable image")
+    corners = _numbers(args.corners, 8, "--corners").reshape(4, 2) if args.corners else None
+    virtual = tuple(_numbers(args.virtual, 2, "--virtual")) if args.virtual else None
+    result = calibrate_topdown(image, rig, floor, corners_px=corners, virtual_px=virtual)
+    save_rig(result.rig, args.output)
+    u, v = result.crosshair_px
+    print(
+        f"wrote {args.output}: crosshair at ({u:.2f}, {v:.2f}) px, {len(result.corners_px)} corners, "
+        f"residual {result.residual_px:.3f} px, forward from {result.forward_from}"
+    )
+    return 0

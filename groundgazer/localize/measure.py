@@ -1,0 +1,403 @@
+"""One frame's measurement without any prior: lattice, corners, homography, crosshair.
+
+``measure_frame`` is pure (arrays + precomputed regions + config in, a
+``FrameMeasurement`` out); tracking and square identity live in
+``localizer.Localizer``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groundgazer.floor import FloorMap
+from groundgazer.geometry import apply_homography
+from groundgazer.localize.config import LocalizerConfig
+from groundgazer.localize.corners import (
+    QUADRANT_OFFSET,
+    LatticeHomography,
+    RefinedCorners,
+    candidates_from_quadrants,
+    fit_lattice_homography,
+    refine_corners,
+)
+from groundgazer.localize.crosshair import (
+    DEFAULT_FLOOR_BGR,
+    ArmSamples,
+    CrosshairFit,
+    fit_crosshair,
+    line_centres,
+)
+from groundgazer.localize.lattice import LatticeEstimate, estimate_lattice, lattice_mask
+from groundgazer.localize.regions import FloorWindow, arm_strip, square_window, stack_windows
+from groundgazer.localize.vibration import VibrationModel
+from groundgazer.rig import Rig
+
+_QUADRANT_STEPS = (
+    np.array([[0, 0], [1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * QUADRANT_OFFSET
+)
+LASER_SIGMA_M = (
+    0.0012  # typical laser line sigma on the floor (only sets smoothing and centroid windows)
+)
+
+
+@dataclass(frozen=True)
+class RigRegions:
+    """Everything precomputed once per rig: the coarse lattice window, the marker view, the laser strips."""
+
+    lattice: FloorWindow
+    lattice_mask: np.ndarray | None
+    markers: FloorWindow
+    arms: FloorWindow  # profiles across the x arm (first half of the rows), then the y arm
+    stations_m: np.ndarray  # (rows/2,) station of each profile along its arm
+    laser_angles_deg: tuple[float, float]
+    square_m: float
+    vibration: VibrationModel | None
+
+    @classmethod
+    def build(cls, rig: Rig, floor: FloorMap, config: LocalizerConfig) -> RigRegions:
+        s = floor.square_size_m
+        lattice = square_window(
+            rig,
+            side_m=config.lattice_window_squares * s,
+            m_per_px=config.lattice_m_per_px,
+            top_down=False,
+        )
+        laser = rig.crosshair.mode == "laser"
+        mask = lattice_mask(
+            lattice,
+            laser_half_width_m=0.015 if laser else 0.0,
+            laser_reach_m=config.arm_range_m[1] + config.laser_clearance_m,
+        )
+        markers = square_window(
+            rig, side_m=config.marker_view_m, m_per_px=config.marker_m_per_px, top_down=True
+        )
+        strips = [
+            arm_strip(
+                rig,
+                axis=axis,
+                arm_range_m=config.arm_range_m,
+                station_step_m=config.station_step_m,
+                across_half_m=config.across_half_m,
+                across_step_m=config.across_step_m,
+            )
+            for axis in (0, 1)
+        ]
+        arms = stack_windows(strips[0][0], strips[1][0])
+        section = rig.extra.get("laser")
+        calibrated: dict = section if isinstance(section, dict) else {}
+        angles = (float(calibrated.get("x_arm_deg", 0.0)), float(calibrated.get("y_arm_deg", 90.0)))
+        return cls(
+            lattice, mask, markers, arms, strips[0][1], angles, s, VibrationModel.from_rig(rig)
+        )
+
+
+@dataclass(frozen=True)
+class FrameMeasurement:
+    """What one frame shows, in its own lattice frame L (see ``lattice.LatticeEstimate``).
+
+    ``centre_lattice``: the crosshair (None if not found); ``crosshair_source``:
+    laser | virtual | recent | none; ``heading_lattice_deg``: heading of robot +x
+    in L by the configured method (laser arms or chessboard), with
+    ``heading_chessboard_deg`` / ``heading_laser_deg`` both kept for analysis;
+    ``origin_dark``: lattice square (0, 0) is blue (None: no vote).
+    """
+
+    lattice: LatticeEstimate | None = None
+    corners: RefinedCorners | None = None
+    homography: LatticeHomography | None = None
+    crosshair: CrosshairFit | None = None
+    centre_lattice: np.ndarray | None = None
+    crosshair_source: str = "none"
+    heading_lattice_deg: float | None = None
+    heading_chessboard_deg: float | None = None
+    heading_laser_deg: float | None = None
+    origin_dark: bool | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def has_lattice(self) -> bool:
+        return self.homography is not None
+
+
+def measure_frame(
+    image: np.ndarray,
+    rig: Rig,
+    regions: RigRegions,
+    config: LocalizerConfig,
+    *,
+    square_m: float,
+    fallback_crosshair_px: np.ndarray | None = None,
+) -> FrameMeasurement:
+    """Lattice + corners + homography + crosshair for one BGR frame (no prior)."""
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    window = regions.lattice.sample(image)
+    estimate = estimate_lattice(
+        window[..., 2], regions.lattice, square_m=square_m, mask=regions.lattice_mask
+    )
+    timings["lattice"] = _ms(start)
+    if estimate is None:
+        return FrameMeasurement(timings_ms=timings)
+
+    start = time.perf_counter()
+    corners, homography = _corners_and_homography(image, rig, estimate, config, square_m=square_m)
+    timings["corners"] = _ms(start)
+    if homography is None or corners is None:
+        return FrameMeasurement(lattice=estimate, corners=corners, timings_ms=timings)
+
+    start = time.perf_counter()
+    H_lattice_robot = homography.H_lattice_normalized @ rig.require_topdown().H_normalized_robot
+    heading_chessboard = _robot_x_angle_in_lattice(H_lattice_robot)
+    origin_dark = bool(corners.dark_vote.sum() > 0) if len(corners.dark_vote) else None
+    fit = None
+    centre = None
+    source = "none"
+    if rig.crosshair.mode == "virtual":
+        # the paper's fixed pixel, or (default) that pixel moved by this frame's camera vibration
+        point = (
+            _vibrated_origin_px(rig, regions, homography, square_m)
+            if config.compensate_vibration
+            else None
+        )
+        if point is None and rig.crosshair.expected_px is not None:
+            point = np.asarray(rig.crosshair.expected_px, dtype=np.float64)
+        if point is not None:
+            centre = _lattice_from_px(point, rig, homography)
+            source = "virtual"
+    else:
+        blue, white = _floor_colours(corners)
+        fit = _fit_laser(image, regions, config, H_lattice_robot, (blue, white))
+        if fit is not None and _plausible(fit.centre_lattice, H_lattice_robot, rig):
+            centre = fit.centre_lattice
+            source = "laser"
+        else:
+            fit = None
+            if config.crosshair_fallback == "vibration":
+                point = _vibrated_origin_px(rig, regions, homography, square_m)
+                if point is not None:
+                    centre = _lattice_from_px(point, rig, homography)
+                    source = "vibration"
+            elif config.crosshair_fallback == "recent" and fallback_crosshair_px is not None:
+                centre = _lattice_from_px(fallback_crosshair_px, rig, homography)
+                source = "recent"
+    if centre is not None and not np.isfinite(centre).all():
+        centre, source = None, "none"
+    heading_laser = fit.heading_lattice_deg if fit is not None else None
+    if config.heading_source == "laser" and heading_laser is not None:
+        heading = heading_laser
+    else:
+        heading = heading_chessboard
+    timings["crosshair"] = _ms(start)
+    return FrameMeasurement(
+        lattice=estimate,
+        corners=corners,
+        homography=homography,
+        crosshair=fit,
+        centre_lattice=centre,
+        crosshair_source=source,
+        heading_lattice_deg=heading,
+        heading_chessboard_deg=heading_chessboard,
+        heading_laser_deg=heading_laser,
+        origin_dark=origin_dark,
+        timings_ms=timings,
+    )
+
+
+def _ms(start: float) -> float:
+    return (time.perf_counter() - start) * 1000.0
+
+
+def _corners_and_homography(
+    image: np.ndarray,
+    rig: Rig,
+    estimate: LatticeEstimate,
+    config: LocalizerConfig,
+    *,
+    square_m: float,
+) -> tuple[RefinedCorners | None, LatticeHomography | None]:
+    """Grow from the crosshair outwards: the nearest corners from the coarse lattice, a
+    homography from them, then every corner in the window from that homography."""
+    radius = 0.5 * config.lattice_window_squares * square_m
+    lattice_idx = estimate.corners_within(radius)
+    robot = estimate.robot_from_lattice(lattice_idx)
+    clear = _clear_of_laser(robot, rig, config)
+    lattice_idx, robot = lattice_idx[clear], robot[clear]
+    if len(lattice_idx) < config.min_corners:
+        return None, None
+    distance = np.linalg.norm(robot, axis=1)
+    near = distance <= 1.35 * square_m
+    if near.sum() < 6:
+        near = np.argsort(np.argsort(distance)) < 6  # the six nearest
+    points = (lattice_idx[:, None, :] + _QUADRANT_STEPS[None]).reshape(-1, 2)
+    coarse_px = rig.pixels_from_robot(estimate.robot_from_lattice(points)).reshape(-1, 5, 2)
+    first = _refine(
+        image,
+        rig,
+        lattice_idx[near],
+        coarse_px[near],
+        config,
+        max_shift_frac=config.corner_max_shift_frac,
+    )
+    homography = fit_lattice_homography(
+        first, rig.camera, min_corners=4, outlier_px=config.corner_outlier_px
+    )
+    if homography is None:
+        # too few near the crosshair (occluded, blurred): try the outer ones from the coarse lattice too
+        outer = _refine(
+            image,
+            rig,
+            lattice_idx[~near],
+            coarse_px[~near],
+            config,
+            max_shift_frac=config.corner_max_shift_frac,
+        )
+        first = first.concat(outer)
+        homography = fit_lattice_homography(
+            first, rig.camera, min_corners=5, outlier_px=config.corner_outlier_px
+        )
+        if homography is None:
+            return first, None
+    first = first.subset_where(homography.inliers)
+    # Every corner from the local model (exact up to the corner noise).
+    predicted = rig.camera.distort_normalized(
+        apply_homography(homography.H_normalized_lattice, points)
+    ).reshape(-1, 5, 2)
+    known = {tuple(ij) for ij in first.lattice}
+    todo = np.array([tuple(ij) not in known for ij in lattice_idx], dtype=bool)
+    rest = _refine(image, rig, lattice_idx[todo], predicted[todo], config, max_shift_frac=0.3)
+    merged = first.concat(rest)
+    final = fit_lattice_homography(
+        merged, rig.camera, min_corners=config.min_corners, outlier_px=config.corner_outlier_px
+    )
+    if final is None:
+        return merged, None
+    kept = merged.subset_where(final.inliers)
+    return kept, LatticeHomography(
+        final.H_normalized_lattice, np.ones(len(kept.lattice), dtype=bool), final.residual_px
+    )
+
+
+def _refine(
+    image: np.ndarray,
+    rig: Rig,
+    lattice_idx: np.ndarray,
+    corner_and_quadrants_px: np.ndarray,
+    config: LocalizerConfig,
+    *,
+    max_shift_frac: float,
+) -> RefinedCorners:
+    candidates = candidates_from_quadrants(
+        lattice_idx,
+        corner_and_quadrants_px,
+        window_frac=config.corner_window_frac,
+        window_px=config.corner_window_px,
+    )
+    refined, _ = refine_corners(
+        image,
+        candidates,
+        rig.camera,
+        max_shift_frac=max_shift_frac,
+        min_contrast=config.saddle_min_contrast,
+    )
+    return refined
+
+
+def _clear_of_laser(points_m: np.ndarray, rig: Rig, config: LocalizerConfig) -> np.ndarray:
+    """Corners not under a laser arm (robot frame, nominal); all of them in virtual mode."""
+    if rig.crosshair.mode == "virtual":
+        return np.ones(len(points_m), dtype=bool)
+    c = config.laser_clearance_m
+    reach = config.arm_range_m[1] + c
+    x, y = points_m[:, 0], points_m[:, 1]
+    under_x_arm = (np.abs(y) < c) & (np.abs(x) < reach)
+    under_y_arm = (np.abs(x) < c) & (np.abs(y) < reach)
+    return ~(under_x_arm | under_y_arm)
+
+
+def _vibrated_origin_px(
+    rig: Rig, regions: RigRegions, homography: LatticeHomography, square_m: float
+) -> np.ndarray | None:
+    if regions.vibration is None:
+        return None
+    return regions.vibration.origin_px(rig, homography.H_normalized_lattice, square_m)
+
+
+def _robot_x_angle_in_lattice(H_lattice_robot: np.ndarray) -> float:
+    """Direction of robot +x at the robot origin, in lattice coordinates (deg)."""
+    pts = apply_homography(H_lattice_robot, np.array([[-0.01, 0.0], [0.01, 0.0]]))
+    d = pts[1] - pts[0]
+    return float(np.rad2deg(np.arctan2(d[1], d[0])))
+
+
+def _lattice_from_px(px: np.ndarray, rig: Rig, homography: LatticeHomography) -> np.ndarray:
+    normalized = rig.camera.undistort_normalized(np.asarray(px, dtype=np.float64).reshape(1, 2))
+    return apply_homography(homography.H_lattice_normalized, normalized)[0]
+
+
+def _plausible(centre_lattice: np.ndarray, H_lattice_robot: np.ndarray, rig: Rig) -> bool:
+    """The laser centre must be near the robot origin of the nominal calibration (vibration moves it a few mm)."""
+    robot = apply_homography(np.linalg.inv(H_lattice_robot), np.asarray(centre_lattice)[None])[0]
+    return bool(np.isfinite(robot).all() and np.hypot(*robot) < 0.02)
+
+
+def _floor_colours(corners: RefinedCorners) -> tuple[np.ndarray, np.ndarray]:
+    """This frame's blue and white (BGR): medians of the corners' dark and bright quadrants."""
+    if len(corners.lattice) < 3:
+        return DEFAULT_FLOOR_BGR
+    return np.median(corners.dark_bgr, axis=0), np.median(corners.bright_bgr, axis=0)
+
+
+def _fit_laser(
+    image: np.ndarray,
+    regions: RigRegions,
+    config: LocalizerConfig,
+    H_lattice_robot: np.ndarray,
+    floor_bgr: tuple[np.ndarray, np.ndarray],
+) -> CrosshairFit | None:
+    """Line centres along both arms, down-weighted where the profile is lopsided, then the crosshair fit.
+
+    Lopsided profiles: the line core on marker ink, or straddling a chessboard
+    edge (the laser looks different on blue and white, so such a profile is not
+    symmetric about the line).  They keep 5 % weight, so that an arm lying
+    along an edge still counts.
+    """
+    strip = regions.arms
+    samples = strip.sample(image)
+    across, weights, on_ink = line_centres(
+        samples,
+        strip.valid,
+        floor_bgr=floor_bgr,
+        across_step_m=config.across_step_m,
+        across_half_m=config.across_half_m,
+        laser_sigma_m=LASER_SIGMA_M,
+        min_snr=config.min_laser_snr,
+    )
+    n = len(regions.stations_m)
+    stations = regions.stations_m
+    arms = []
+    for axis in (0, 1):
+        rows = slice(axis * n, (axis + 1) * n)
+        a, w = across[rows], weights[rows].copy()
+        if axis == 0:
+            points = np.column_stack([stations, a])
+            core = np.array([0.0, 2.5 * LASER_SIGMA_M])
+        else:
+            points = np.column_stack([a, stations])
+            core = np.array([2.5 * LASER_SIGMA_M, 0.0])
+        ends = np.floor(
+            apply_homography(H_lattice_robot, np.vstack([points - core, points + core]))
+        )
+        straddle = np.any(ends[:n] != ends[n:], axis=1)
+        w[straddle | on_ink[rows]] *= 0.05
+        arms.append(ArmSamples(points, w, stations))
+    return fit_crosshair(
+        arms[0],
+        arms[1],
+        H_lattice_robot,
+        min_stations=config.min_stations,
+        max_sigma=config.max_arm_sigma_m / regions.square_m,
+        arm_angles_deg=regions.laser_angles_deg,
+    )

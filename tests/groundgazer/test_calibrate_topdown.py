@@ -1,0 +1,173 @@
+"""Top-down calibration from one simulated frame at heading 90 deg."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from groundgazer.calibrate.topdown import calibrate_topdown
+from groundgazer.cli import main
+from groundgazer.errors import CalibrationError
+from groundgazer.floor import save_floor
+from groundgazer.geometry import apply_homography, wrap_deg
+from groundgazer.localize import Localizer
+from groundgazer.rig import Rig, load_rig, save_rig
+from groundgazer.sim import Simulator, preset
+
+
+class StandStill:
+    """A trajectory stub: the robot stands at one pose (the simulator asks pose(t) and velocity(t))."""
+
+    def __init__(self, x: float, y: float, theta_deg: float):
+        self._pose = (x, y, theta_deg)
+
+    def pose(self, t: float) -> tuple[float, float, float]:
+        return self._pose
+
+    def velocity(self, t: float, **_: float) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0)
+
+
+@lru_cache(maxsize=4)
+def standing(x: float = 1.43, y: float = 1.27, laser: bool = True) -> Simulator:
+    sim = Simulator(replace(preset("clean"), laser=laser), seed=0, frames=1)
+    sim.trajectory = StandStill(x, y, 90.0)
+    return sim
+
+
+@lru_cache(maxsize=4)
+def standing_frame(x: float = 1.43, y: float = 1.27, laser: bool = True) -> np.ndarray:
+    return standing(x, y, laser).render(0)
+
+
+def window_error_mm(calibrated: Rig, true: Rig, *, half_m: float = 0.33) -> float:
+    """Max distance (mm) between where both rigs put robot points over a +-2 square window."""
+    g = np.linspace(-half_m, half_m, 9)
+    robot = np.array([(a, b) for a in g for b in g])
+    normalized = apply_homography(true.topdown.H_normalized_robot, robot)
+    back = apply_homography(calibrated.topdown.H_robot_normalized, normalized)
+    return float(np.abs(back - robot).max() * 1000)
+
+
+def test_calibrated_homography_matches_the_true_one() -> None:
+    sim = standing()
+    result = calibrate_topdown(standing_frame(), Rig(camera=sim.rig.camera), sim.floor)
+    assert window_error_mm(result.rig, sim.rig) < 0.2
+    assert (
+        np.linalg.norm(np.asarray(result.rig.crosshair.expected_px) - sim.rig.crosshair.expected_px)
+        < 0.1
+    )
+    assert result.rig.crosshair.mode == "laser"
+    assert result.forward_from == "marker"
+    arms = result.rig.extra["laser"]
+    assert abs(arms["x_arm_deg"]) < 0.05 and abs(arms["y_arm_deg"] - 90) < 0.05
+    assert len(result.corners_px) >= 10
+
+
+def test_hand_given_corners_work_too() -> None:
+    sim = standing()
+    truth = sim.render_truth(0)
+    i, j = sim.floor.square_of(np.array([1.43, 1.27]))
+    corners = truth.project_world(sim.floor.square_corners_m(i, j)) + np.array(
+        [[2.0, -1.5], [-1.0, 2.5], [1.5, 1.0], [-2.0, -2.0]]
+    )
+    result = calibrate_topdown(
+        standing_frame(), Rig(camera=sim.rig.camera), sim.floor, corners_px=corners[::-1]
+    )
+    assert window_error_mm(result.rig, sim.rig) < 0.2
+
+
+def test_virtual_crosshair_calibration() -> None:
+    sim = standing(laser=False)
+    point = sim.rig.crosshair.expected_px
+    result = calibrate_topdown(
+        standing_frame(laser=False), Rig(camera=sim.rig.camera), sim.floor, virtual_px=point
+    )
+    assert result.rig.crosshair.mode == "virtual"
+    assert tuple(result.rig.crosshair.expected_px) == pytest.approx(point)
+    assert window_error_mm(result.rig, sim.rig) < 0.2
+
+
+def test_localizing_with_the_calibrated_rig_is_as_accurate_as_with_the_true_rig() -> None:
+    calibrated = calibrate_topdown(
+        standing_frame(), Rig(camera=standing().rig.camera), standing().floor
+    ).rig
+    sim = Simulator(replace(preset("paper"), supersampling=2), seed=6, frames=20)
+    errors = {}
+    for name, rig in (("true", sim.rig), ("calibrated", calibrated)):
+        localizer = Localizer(rig, sim.floor)
+        for k in range(4):
+            localizer.process(sim.render(k), t=k / sim.fps, frame=k)
+        e = []
+        for pose in localizer.revised_poses():
+            truth = sim.truth(pose.frame)
+            e.append(
+                [
+                    np.hypot(pose.x_m - truth.x_m, pose.y_m - truth.y_m) * 1000,
+                    abs(wrap_deg(pose.theta_deg - truth.theta_deg)),
+                ]
+            )
+        errors[name] = np.array(e)
+    assert errors["calibrated"][:, 0].mean() < 0.3 and errors["calibrated"][:, 1].mean() < 0.1
+    assert errors["calibrated"][:, 0].mean() < errors["true"][:, 0].mean() + 0.05
+    assert errors["calibrated"][:, 1].mean() < errors["true"][:, 1].mean() + 0.02
+
+
+def test_no_laser_in_view_is_a_one_line_error() -> None:
+    sim = standing(laser=False)
+    with pytest.raises(CalibrationError, match="--virtual"):
+        calibrate_topdown(standing_frame(laser=False), Rig(camera=sim.rig.camera), sim.floor)
+
+
+def test_calibrate_topdown_command_keeps_other_sections(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    sim = standing()
+    image = tmp_path / "heading90.png"
+    cv2.imwrite(str(image), standing_frame())
+    rig_path, floor_path = tmp_path / "rig.yaml", tmp_path / "floor.yaml"
+    save_rig(Rig(camera=sim.rig.camera, extra={"lever_arms": {"uwb": [0.1, 0.0, 0.2]}}), rig_path)
+    save_floor(sim.floor, floor_path)
+    out = tmp_path / "calibrated.yaml"
+    assert (
+        main(
+            [
+                "calibrate",
+                "topdown",
+                str(image),
+                "--rig",
+                str(rig_path),
+                "--floor",
+                str(floor_path),
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert "wrote" in capsys.readouterr().out
+    written = load_rig(out)
+    assert written.extra["lever_arms"] == {"uwb": [0.1, 0.0, 0.2]}
+    assert window_error_mm(written, sim.rig) < 0.2
+    code = main(
+        [
+            "calibrate",
+            "topdown",
+            str(image),
+            "--rig",
+            str(rig_path),
+            "--floor",
+            str(floor_path),
+            "-o",
+            str(out),
+            "--corners",
+            "1,2,3",
+        ]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--corners" in err
