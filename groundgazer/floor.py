@@ -208,20 +208,9 @@ def default_floor(
     marker_every: int = 2,
     kind: str = "qr",
 ) -> FloorMap:
-    """The paper-like floor: 16.67 cm squares, a QR code ``GG:i,j`` on a white square in every ``marker_every``-th column and row.
+    """The paper-like floor: 16.67 cm squares, a marker (QR ``GG:i,j`` by default) on a white square
+    in every ``marker_every``-th column and row, top edge facing +y.  The layout is
+    ``groundgazer.floormaker.make_floor``'s, the one ``groundgazer floor make`` prints."""
+    from groundgazer.floormaker import make_floor  # floormaker builds on this module
 
-    Markers sit on white squares so that they are printed on white paper on white,
-    coarsely aligned with the lines (``up_deg`` = 90, i.e. the top edge faces +y).
-    """
-    markers: list[Marker] = []
-    for j in range(0, rows, marker_every):
-        for i in range(0, columns, marker_every):
-            ii = i if (i + j) % 2 == 1 else i + 1  # odd squares are white with even_color blue
-            if ii >= columns:
-                continue
-            payload = f"GG:{ii},{j}" if kind == "qr" else str(len(markers))
-            markers.append(
-                Marker(payload=payload, kind=kind, square=(ii, j), up_deg=90.0,
-                       dictionary="DICT_4X4_250" if kind == "aruco" else None)
-            )
-    return FloorMap(square_size_m=square_size_m, columns=columns, rows=rows, even_color="blue", markers=tuple(markers))
+    return make_floor(columns=columns, rows=rows, square_m=square_size_m, marker_every=marker_every, kind=kind)

@@ -30,6 +30,12 @@ COMMAND_MODULES = (
 )
 
 
+def register_commands(subparsers: argparse._SubParsersAction, module_names: Sequence[str]) -> None:
+    """Let each ``groundgazer.cli.<name>`` module add its parser."""
+    for name in module_names:
+        importlib.import_module(f"groundgazer.cli.{name}").register(subparsers)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundgazer",
@@ -38,14 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"groundgazer {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"groundgazer.cli.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"groundgazer.cli.{name}":
-                continue
-            raise
-        module.register(subparsers)
+    register_commands(subparsers, COMMAND_MODULES)
     return parser
 
 

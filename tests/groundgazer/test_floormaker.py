@@ -15,8 +15,13 @@ from groundgazer.floormaker import make_floor
 
 
 @pytest.mark.parametrize("kind", ["qr", "aruco"])
-def test_defaults_reproduce_the_default_floor(kind):
-    assert make_floor(columns=24, rows=18, square_m=1 / 6, kind=kind) == default_floor(kind=kind)
+def test_default_floor_is_the_paper_layout(kind):
+    floor = default_floor(kind=kind)
+    assert floor == make_floor(columns=24, rows=18, square_m=1 / 6, kind=kind)
+    # every 2nd row, the white square of every column pair, top edge facing +y
+    assert [m.square for m in floor.markers[:3]] == [(1, 0), (3, 0), (5, 0)]
+    assert floor.markers[12].square == (1, 2) and len(floor.markers) == 108
+    assert floor.markers[0].payload == ("GG:1,0" if kind == "qr" else "0")
 
 
 @pytest.mark.parametrize("even_color", ["blue", "white"])
