@@ -68,7 +68,7 @@ def detect_markers(
     kinds = {m.kind for m in floor.markers}
     found: list[tuple[str, str, np.ndarray]] = []
     if "qr" in kinds or not kinds:
-        found += _decode_qr(view)
+        found += [(payload, "qr", corners) for payload, corners in decode_qr(view)]
     for dictionary in sorted(
         {m.dictionary or "DICT_4X4_250" for m in floor.markers if m.kind == "aruco"}
     ):
@@ -98,8 +98,18 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return cv2.extractChannel(image, 2)
 
 
-def _decode_qr(view: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
-    out = []
+def decode_qr(image: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    """Decode every QR code in ``image`` (BGR or gray uint8) with the localizer's zxing-cpp settings.
+
+    Returns ``(payload, corners_px)`` per valid code; ``corners_px`` (4,2) are
+    the image's own pixels of the code's top-left, top-right, bottom-right and
+    bottom-left corners in the code's orientation.  A BGR image is read in its
+    red channel (the localizer's choice: least touched by the green laser).
+    QR only, rotations tried, no downscale or invert passes (they cost time and
+    a floor's codes are dark on light at a known scale).  This is the decoder
+    ``detect_markers`` uses.
+    """
+    view = _gray(np.asarray(image))
     results = zxingcpp.read_barcodes(
         view,
         formats=zxingcpp.BarcodeFormats(zxingcpp.BarcodeFormat.QRCode),
@@ -107,6 +117,7 @@ def _decode_qr(view: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
         try_downscale=False,
         try_invert=False,
     )
+    out = []
     for result in results:
         if not result.valid:
             continue
@@ -120,7 +131,7 @@ def _decode_qr(view: np.ndarray) -> list[tuple[str, str, np.ndarray]]:
             ],
             dtype=np.float64,
         )
-        out.append((result.text, "qr", corners))
+        out.append((result.text, corners))
     return out
 
 
