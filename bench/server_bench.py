@@ -9,7 +9,12 @@
    worker thread at ``--rate`` Hz for ``--seconds``; latency = receive time - publish
    time (same clock); lost = published - received per client.
 3. History: ``--poses`` poses in one run (beside a second run), then time windows of
-   60 s (limit 1000, with the total count) through ``crud.query_poses`` and over HTTP.
+   60 s (limit 1000, with the total count) through ``crud.query_pose_dicts`` and over HTTP.
+4. Pose history as a whole: a run of ``--export-poses`` poses (every 50th frame without a
+   pose), ``GET /api/runs/{id}/poses?limit=20000`` (JSON) and the streamed ``poses.csv`` /
+   ``poses.tum`` exports, in the server process (query + text, no HTTP) and over HTTP
+   (the whole body read; median of ``--repeats``).  The HTTP client runs in the server's
+   process and shares its GIL: an outside client (curl) sees 10-30 ms less for the JSON page.
 Prints one table; the lead copies it into docs/benchmarks.md.
 """
 
@@ -54,6 +59,14 @@ def synthetic_poses(count: int, *, rate_hz: float = RATE_HZ_DEFAULT, start: int 
             (6, 12),
         )
         for k in range(start, start + count)
+    ]
+
+
+def poses_with_gaps(count: int, *, rate_hz: float = RATE_HZ_DEFAULT) -> list[Pose]:
+    """``synthetic_poses`` with every 50th frame lost (no pose: NULL x, y, theta, square)."""
+    return [
+        Pose(p.frame, p.t, None, None, None, PoseStatus.LOST, False) if p.frame % 50 == 7 else p
+        for p in synthetic_poses(count, rate_hz=rate_hz)
     ]
 
 
@@ -137,6 +150,78 @@ def bench_history(
         result |= {
             "query_http_p50_ms": statistics.median(http_ms),
             "query_http_max_ms": max(http_ms),
+        }
+    return result
+
+
+def load_export_run(db_path: Path, *, count: int) -> int:
+    engine = create_db_engine(db_path)
+    init_db(engine)
+    poses = poses_with_gaps(count)
+    with Session(engine) as session:
+        run_id = crud.create_run(session, source="export", status="stopped").id
+        assert run_id is not None
+        for first in range(0, count, 10_000):
+            crud.insert_poses(session, run_id=run_id, poses=poses[first : first + 10_000])
+    engine.dispose()
+    return run_id
+
+
+def _median_ms(call, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        call()
+        times.append((time.perf_counter() - t0) * 1000)
+    return statistics.median(times)
+
+
+def bench_exports(
+    db_path: Path, run_id: int, *, count: int, json_rows: int, url: str, repeats: int
+) -> dict[str, float]:
+    """Whole-history reads of one run: in the server process (what the route handlers compute)
+    and over HTTP."""
+    from server.routes.poses import (
+        CSV_HEADER,
+        TUM_HEADER,
+        csv_lines,
+        export_chunks,
+        poses_json,
+        tum_text,
+    )
+
+    engine = create_db_engine(db_path)
+
+    def json_in_process() -> None:
+        with Session(engine) as session:
+            rows, total = crud.query_pose_rows(session, run_id=run_id, limit=json_rows)
+            assert len(rows) == json_rows and total == count
+            poses_json(rows, total)
+
+    def export_in_process(header: str, render) -> None:
+        for _ in export_chunks(engine, run_id, None, None, header=header, render=render):
+            pass
+
+    result = {
+        "json_process_ms": _median_ms(json_in_process, repeats),
+        "csv_process_ms": _median_ms(lambda: export_in_process(CSV_HEADER, csv_lines), repeats),
+        "tum_process_ms": _median_ms(lambda: export_in_process(TUM_HEADER, tum_text), repeats),
+    }
+    engine.dispose()
+    with httpx.Client(base_url=url, timeout=120) as client:
+
+        def get(path: str, **params) -> httpx.Response:
+            response = client.get(f"/api/runs/{run_id}/{path}", params=params)
+            assert response.status_code == 200, response.text
+            return response
+
+        page = get("poses", limit=json_rows).json()
+        assert len(page["data"]) == json_rows and page["count"] == count
+        assert get("poses.csv").text.count("\n") == count + 1
+        result |= {
+            "json_http_ms": _median_ms(lambda: get("poses", limit=json_rows), repeats),
+            "csv_http_ms": _median_ms(lambda: get("poses.csv"), repeats),
+            "tum_http_ms": _median_ms(lambda: get("poses.tum"), repeats),
         }
     return result
 
@@ -231,6 +316,13 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--rate", type=float, default=30.0, help="published poses per second")
     parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument(
+        "--export-poses", type=int, default=100_000, help="poses in the export run (CSV / TUM)"
+    )
+    parser.add_argument(
+        "--json-poses", type=int, default=20_000, help="poses in one JSON page of that run"
+    )
+    parser.add_argument("--repeats", type=int, default=5, help="repeats of each export timing")
     args = parser.parse_args()
 
     rows: list[tuple[str, str]] = []
@@ -243,7 +335,8 @@ def main() -> int:
                 f"{storage['recorder_poses_per_s']:,.0f}",
             )
         )
-        _, run_id, load_rate = load_million(data_dir, count=args.poses)
+        db_path, run_id, load_rate = load_million(data_dir, count=args.poses)
+        export_run = load_export_run(db_path, count=args.export_poses)
         rows.append(
             (
                 f"crud.insert_poses: poses per second ({args.poses:,} in 10k batches)",
@@ -258,6 +351,14 @@ def main() -> int:
                 app, server, run_id, clients=args.clients, rate_hz=args.rate, seconds=args.seconds
             )
             history = bench_history(data_dir, run_id, count=args.poses, url=url)
+            exports = bench_exports(
+                db_path,
+                export_run,
+                count=args.export_poses,
+                json_rows=min(args.json_poses, args.export_poses),
+                url=url,
+                repeats=args.repeats,
+            )
         rows += [
             (
                 f"fan-out: {fan['fanout_clients']} WS clients x {fan['fanout_published']} poses at {args.rate:g}/s: lost",
@@ -278,6 +379,18 @@ def main() -> int:
             (
                 "history: first page of the whole run + count (ms)",
                 f"{history['query_whole_run_ms']:.1f}",
+            ),
+            (
+                f"JSON page of {min(args.json_poses, args.export_poses):,} poses: in process / over HTTP (ms)",
+                f"{exports['json_process_ms']:.0f} / {exports['json_http_ms']:.0f}",
+            ),
+            (
+                f"CSV export of {args.export_poses:,} poses: in process / over HTTP (ms)",
+                f"{exports['csv_process_ms']:.0f} / {exports['csv_http_ms']:.0f}",
+            ),
+            (
+                f"TUM export of {args.export_poses:,} poses: in process / over HTTP (ms)",
+                f"{exports['tum_process_ms']:.0f} / {exports['tum_http_ms']:.0f}",
             ),
         ]
     width = max(len(name) for name, _ in rows)

@@ -2,7 +2,9 @@
 
 Functions return table objects or plain values and raise nothing HTTP-ish;
 "not found" is ``None``.  Pose rows convert to and from ``groundgazer.poses.Pose``
-(``pose_from_row`` / ``pose_values``).
+(``pose_from_row`` / ``pose_from_values`` / ``pose_values``).  Pose history is read as plain
+column tuples through SQLAlchemy Core (``query_pose_rows``, ``iter_pose_rows``): building
+ORM objects or pydantic models per row costs several times what the query itself does.
 """
 
 from __future__ import annotations
@@ -11,12 +13,13 @@ from collections.abc import Iterable, Iterator, Sequence
 from datetime import datetime
 
 import numpy as np
-from sqlalchemy import delete, func, update
+import sqlalchemy as sa
+from sqlalchemy import Row, delete, func, update
 from sqlmodel import Session, SQLModel, col, select
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import SE2, wrap_deg
-from groundgazer.poses import Pose, PoseStatus
+from groundgazer.poses import CSV_COLUMNS, Pose, PoseStatus
 from server.models import (
     FrameRecord,
     PosePublic,
@@ -151,6 +154,13 @@ def pose_from_row(row: PoseRow) -> Pose:
     )
 
 
+def pose_from_values(values: Sequence) -> Pose:
+    """A ``Pose`` from one column tuple in ``POSE_FIELDS`` order (``query_pose_rows``)."""
+    frame, t, x_m, y_m, theta_deg, status, anchored, square_i, square_j = values
+    square = None if square_i is None or square_j is None else (square_i, square_j)
+    return Pose(frame, t, x_m, y_m, theta_deg, PoseStatus(status), bool(anchored), square)
+
+
 _POSE_TABLE = SQLModel.metadata.tables[PoseRow.__tablename__]  # the Core table (bulk paths)
 POSE_COLUMNS = (
     "run_id",
@@ -164,6 +174,8 @@ POSE_COLUMNS = (
     "square_i",
     "square_j",
 )
+POSE_FIELDS = CSV_COLUMNS  # a pose's public fields (JSON keys, CSV columns), in this order
+_POSE_FIELD_COLUMNS = tuple(_POSE_TABLE.c[name] for name in POSE_FIELDS)
 _INSERT_POSES_SQL = (
     f"INSERT INTO pose ({', '.join(POSE_COLUMNS)}) VALUES ({', '.join('?' * len(POSE_COLUMNS))})"
 )
@@ -261,13 +273,53 @@ def revise_unanchored_poses(
     return len(changes)
 
 
-def _pose_filter(query, *, run_id: int, start: float | None, end: float | None):
-    query = query.where(PoseRow.run_id == run_id)
+def _pose_conditions(*, run_id: int, start: float | None, end: float | None) -> list:
+    """WHERE terms of a run's poses with ``start <= t <= end`` (either bound optional)."""
+    columns = _POSE_TABLE.c
+    conditions = [columns.run_id == run_id]
     if start is not None:
-        query = query.where(col(PoseRow.t) >= start)
+        conditions.append(columns.t >= start)
     if end is not None:
-        query = query.where(col(PoseRow.t) <= end)
-    return query
+        conditions.append(columns.t <= end)
+    return conditions
+
+
+def query_pose_rows(
+    session: Session,
+    *,
+    run_id: int,
+    start: float | None = None,
+    end: float | None = None,
+    limit: int = 1000,
+    offset: int = 0,
+) -> tuple[list[Row], int]:
+    """One page of a run's poses with ``start <= t <= end`` in time order (then frame), as plain
+    column tuples in ``POSE_FIELDS`` order (``anchored`` a bool; NULL -> None), and how many match
+    in all.  ``limit`` is capped at ``MAX_POSE_LIMIT``.
+
+    SQLAlchemy Core on the table, no ORM objects: the index (run_id, t, frame) answers the page
+    and the count, so a window of a million-pose run costs what the window holds.
+    """
+    if limit < 0 or offset < 0:
+        raise ValueError(f"limit and offset must be >= 0, got limit={limit}, offset={offset}")
+    limit = min(limit, MAX_POSE_LIMIT)
+    conditions = _pose_conditions(run_id=run_id, start=start, end=end)
+    columns = _POSE_TABLE.c
+    rows = list(
+        session.execute(
+            sa.select(*_POSE_FIELD_COLUMNS)
+            .where(*conditions)
+            .order_by(columns.t, columns.frame)
+            .limit(limit)
+            .offset(offset)
+        ).all()
+    )
+    if offset == 0 and len(rows) < limit:  # the page holds every match: no need to count
+        return rows, len(rows)
+    count = session.execute(
+        sa.select(func.count()).select_from(_POSE_TABLE).where(*conditions)
+    ).scalar_one()
+    return rows, int(count)
 
 
 def query_pose_dicts(
@@ -279,33 +331,11 @@ def query_pose_dicts(
     limit: int = 1000,
     offset: int = 0,
 ) -> tuple[list[dict], int]:
-    """Like ``query_poses`` but plain dicts with the CSV fields (no ORM objects: the fast path
-    the HTTP route uses)."""
-    if limit < 0 or offset < 0:
-        raise ValueError(f"limit and offset must be >= 0, got limit={limit}, offset={offset}")
-    where: list[str] = ["run_id = ?"]
-    params: list[int | float] = [run_id]
-    if start is not None:
-        where.append("t >= ?")
-        params.append(start)
-    if end is not None:
-        where.append("t <= ?")
-        params.append(end)
-    condition = " AND ".join(where)
-    names = POSE_COLUMNS[1:]
-    connection = session.connection()
-    # Plain SQL on the driver: the index (run_id, t, frame) answers both; fetchall beats row-by-row.
-    rows = connection.exec_driver_sql(
-        f"SELECT {', '.join(names)} FROM pose WHERE {condition} ORDER BY t, frame LIMIT ? OFFSET ?",
-        (*params, min(limit, MAX_POSE_LIMIT), offset),
-    ).fetchall()
-    count = connection.exec_driver_sql(
-        f"SELECT count(*) FROM pose WHERE {condition}", tuple(params)
-    ).scalar()
-    result = [dict(zip(names, row, strict=True)) for row in rows]
-    for row in result:
-        row["anchored"] = bool(row["anchored"])
-    return result, int(count or 0)
+    """``query_pose_rows`` as dicts keyed by ``POSE_FIELDS`` (the JSON shape of a pose)."""
+    rows, count = query_pose_rows(
+        session, run_id=run_id, start=start, end=end, limit=limit, offset=offset
+    )
+    return [dict(zip(POSE_FIELDS, row, strict=True)) for row in rows], count
 
 
 def query_poses(
@@ -325,6 +355,48 @@ def query_poses(
     return [PosePublic.model_construct(**row) for row in rows], count
 
 
+def iter_pose_rows(
+    session: Session,
+    *,
+    run_id: int,
+    start: float | None = None,
+    end: float | None = None,
+    batch: int = 5000,
+) -> Iterator[list[Row]]:
+    """All of a run's poses with ``start <= t <= end`` in frame order, as batches of at most
+    ``batch`` column tuples (``POSE_FIELDS`` order), for streaming exports.
+
+    Keyset pagination on the primary key (``frame > last frame of the previous batch``), never
+    OFFSET, so every batch costs the same.  With a time range the frames matching it are bounded
+    first through the (run_id, t, frame) index, so a window of a long run scans only that window
+    (t need not grow with the frame: the time condition is applied to every batch too).
+    Each batch is its own query (pysqlite starts no transaction for SELECTs): rows written
+    meanwhile after the last batch read are included, like a live run's newest poses.
+    """
+    if batch < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    columns = _POSE_TABLE.c
+    conditions = _pose_conditions(run_id=run_id, start=start, end=end)
+    after: int | None = None  # frames > after remain (None: from the first frame)
+    if start is not None or end is not None:
+        first, last = session.execute(
+            sa.select(func.min(columns.frame), func.max(columns.frame)).where(*conditions)
+        ).one()
+        if first is None:
+            return
+        conditions.append(columns.frame <= last)
+        after = first - 1
+    query = sa.select(*_POSE_FIELD_COLUMNS).where(*conditions).order_by(columns.frame).limit(batch)
+    while True:
+        page = query if after is None else query.where(columns.frame > after)
+        rows = list(session.execute(page).all())
+        if rows:
+            yield rows
+        if len(rows) < batch:
+            return
+        after = rows[-1][0]
+
+
 def iter_poses(
     session: Session,
     *,
@@ -333,19 +405,10 @@ def iter_poses(
     end: float | None = None,
     batch: int = 5000,
 ) -> Iterator[Pose]:
-    """All of a run's poses in frame order, fetched in batches (keyset on frame) for streaming exports."""
-    last_frame = -1
-    while True:
-        query = _pose_filter(select(PoseRow), run_id=run_id, start=start, end=end)
-        rows = session.exec(
-            query.where(col(PoseRow.frame) > last_frame).order_by(col(PoseRow.frame)).limit(batch)
-        ).all()
-        if not rows:
-            return
+    """``iter_pose_rows`` as ``Pose`` objects, one at a time."""
+    for rows in iter_pose_rows(session, run_id=run_id, start=start, end=end, batch=batch):
         for row in rows:
-            yield pose_from_row(row)
-        last_frame = rows[-1].frame
-        session.expunge_all()
+            yield pose_from_values(row)
 
 
 def count_poses(session: Session, *, run_id: int) -> int:

@@ -211,8 +211,11 @@ class RunManager:
             source.on_event = active.source_event
         with self._lock:
             self._active[run_id] = active
-        active.start()
+        # Announce the run BEFORE its threads start: once they run, the worker's first pose can
+        # be published before a message sent after start() (a loaded machine schedules it first),
+        # and a client following "the next run" must get the run message first.
         self._emit(self.run_message(run))
+        active.start()
         log.info("run %d started: %s", run_id, source.description or spec)
         return run
 

@@ -31,7 +31,10 @@ def run_public(run: Run, manager: RunManager) -> RunPublic:
     if active is not None:
         for key, value in active.counts().items():
             setattr(public, key, value)
-        public.live = manager.stats(public.id)
+        live = manager.stats(public.id)
+        if isinstance(live, dict) and "dropped" in live:
+            public.dropped = live["dropped"]  # one reading, so the two never disagree mid-run
+        public.live = live
     return public
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -74,3 +75,145 @@ def test_large_exports_stream_every_row(tmp_path):
             crud.insert_poses(session, run_id=run_id, poses=poses)
         lines = client.get(f"/api/runs/{run_id}/poses.csv").text.splitlines()
         assert len(lines) == 12_346 and lines[-1].startswith("12344,")
+
+
+# --- the fast paths against the stored rows ---------------------------------------------------
+
+
+def _varied_poses(count: int, *, seed: int) -> list:
+    """Poses of every status, with and without a pose / square / anchor, gaps in the frame
+    numbers, awkward floats, and t running backwards once (a restarted drive)."""
+    from groundgazer.poses import Pose, PoseStatus
+
+    rng = np.random.default_rng(seed)
+    statuses = list(PoseStatus)
+    poses, frame = [], 0
+    for k in range(count):
+        frame += 1 + int(rng.integers(0, 3) == 0)  # some frame numbers are skipped
+        t = (k if k < 700 else k - 650) / 30 + 1e-4 * rng.random()  # back in time at k = 700
+        status = statuses[k % len(statuses)]
+        anchored = bool(rng.integers(0, 2))
+        if not status.has_pose:
+            poses.append(Pose(frame, t, None, None, None, status, anchored))
+            continue
+        x_m, y_m = rng.normal(0, 20, 2)
+        theta_deg = float(rng.uniform(-180, 180))
+        if k % 11 == 0:
+            x_m, y_m, theta_deg = 1e-9, -1234.56789012345, 180.0
+        square = None if k % 7 == 0 else (int(rng.integers(-3, 40)), int(rng.integers(-3, 40)))
+        poses.append(Pose(frame, t, float(x_m), float(y_m), theta_deg, status, anchored, square))
+    return poses
+
+
+@pytest.fixture(scope="module")
+def stored_history(tmp_path_factory):
+    """A stopped run of 1000 varied pose rows beside another run, and its rows read back through
+    the ORM (the slow path the fast one must equal)."""
+    from sqlmodel import Session, col, select
+
+    from server import crud
+    from server.models import PoseRow
+
+    tmp = tmp_path_factory.mktemp("history")
+    with TestClient(fake_app(tmp / "data")) as client:
+        with Session(client.app.state.engine) as session:
+            other = crud.create_run(session, source="push", status="stopped").id
+            run_id = crud.create_run(session, source="push", status="stopped").id
+            crud.insert_poses(session, run_id=other, poses=_varied_poses(300, seed=1))
+            crud.insert_poses(session, run_id=run_id, poses=_varied_poses(1000, seed=0))
+            # a row only an outside writer could make: one square column NULL, the other not
+            session.add(PoseRow(run_id=run_id, frame=5000, t=3.5, status="tracked", square_i=4))
+            session.commit()
+            rows = session.exec(
+                select(PoseRow).where(PoseRow.run_id == run_id).order_by(col(PoseRow.frame))
+            ).all()
+            stored = [{field: getattr(row, field) for field in CSV_COLUMNS} for row in rows]
+        yield client, run_id, stored, tmp
+
+
+RANGES = [
+    {},
+    {"start": 10.0},
+    {"end": 5.0},
+    {"start": 1.0, "end": 4.0},  # also holds rows from after the jump back in time
+    {"start": 20.0, "end": 21.0},
+    {"start": 99.0},
+]
+
+
+def _in_range(stored: list[dict], params: dict) -> list[dict]:
+    start, end = params.get("start", -math.inf), params.get("end", math.inf)
+    return [row for row in stored if start <= row["t"] <= end]
+
+
+def _pose(row: dict):
+    from server import crud
+
+    return crud.pose_from_values([row[field] for field in CSV_COLUMNS])
+
+
+@pytest.mark.parametrize("params", RANGES)
+def test_pose_pages_return_exactly_the_stored_values_in_time_order(stored_history, params):
+    client, run_id, stored, _ = stored_history
+    expected = sorted(_in_range(stored, params), key=lambda row: (row["t"], row["frame"]))
+    if params == {"start": 1.0, "end": 4.0}:
+        assert any(row["frame"] > 1000 for row in expected)  # the window spans the jump
+    url = f"/api/runs/{run_id}/poses"
+    pages, offset = [], 0
+    while True:
+        page = client.get(url, params={**params, "limit": 97, "offset": offset}).json()
+        assert page["count"] == len(expected)
+        pages += page["data"]
+        if len(page["data"]) < 97:
+            break
+        offset += 97
+    assert pages == expected  # same fields, same order, floats equal to the last bit, NULL -> null
+    whole = client.get(url, params={**params, "limit": 100_000}).json()
+    assert whole == {"data": expected, "count": len(expected)}
+    assert client.get(url, params={**params, "limit": 0}).json() == {
+        "data": [],
+        "count": len(expected),
+    }
+
+
+@pytest.mark.parametrize("batch", [7, 5000])
+@pytest.mark.parametrize("params", RANGES)
+def test_exports_are_exactly_the_pose_files_of_the_stored_rows(
+    stored_history, params, batch, monkeypatch
+):
+    from groundgazer.poses import write_poses_csv, write_poses_tum
+    from server.routes import poses as pose_routes
+
+    monkeypatch.setattr(pose_routes, "EXPORT_BATCH_ROWS", batch)  # 7: many keyset pages
+    client, run_id, stored, tmp = stored_history
+    expected = [_pose(row) for row in _in_range(stored, params)]  # frame order
+    assert any(not p.has_pose for p in expected) or not expected
+    write_poses_csv(tmp / "expected.csv", expected)
+    write_poses_tum(tmp / "expected.tum", expected)
+    csv_text = client.get(f"/api/runs/{run_id}/poses.csv", params=params).text
+    tum_text = client.get(f"/api/runs/{run_id}/poses.tum", params=params).text
+    # write_poses_csv ends lines with \r\n (csv module default), the export with \n
+    assert csv_text == (tmp / "expected.csv").read_bytes().decode().replace("\r\n", "\n")
+    assert tum_text == (tmp / "expected.tum").read_bytes().decode()
+    assert [p.frame for p in read_poses_csv(tmp / "expected.csv")] == [p.frame for p in expected]
+
+
+def test_the_json_text_is_what_json_dumps_writes_and_refuses_non_finite_numbers():
+    import json
+
+    from server.routes.poses import csv_lines, poses_json
+
+    rows = [
+        (0, 0.0, -0.0, 1e-7, 180.0, "measured", True, 0, -1),
+        (7, 1e16, 0.1 + 0.2, -123456.789, -179.99999, "lost", False, None, None),
+        (8, 2.5, None, None, None, "unreadable", False, 3, None),
+    ]
+    names = CSV_COLUMNS
+    data = [dict(zip(names, row, strict=True)) for row in rows]
+    assert poses_json(rows, 41) == json.dumps({"data": data, "count": 41}, separators=(",", ":"))
+    assert poses_json([], 0) == '{"data":[],"count":0}'
+    infinite = [(1, 0.5, math.inf, 1.0, 2.0, "tracked", True, None, None)]
+    with pytest.raises(ValueError):
+        poses_json(infinite, 1)
+    # the CSV empties a non-finite cell, as Pose.to_row does
+    assert csv_lines(infinite) == "1,0.500000,,1.0000000,2.00000,tracked,1,,\n"

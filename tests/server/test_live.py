@@ -36,14 +36,29 @@ def rig_floor(tmp_path):
     return write_rig_and_floor(tmp_path / "inputs")
 
 
-def make_app(tmp_path, **kwargs):
+class AnchorsOnItsNthFrame(FakeLocalizer):
+    """FakeLocalizer anchoring on the ``n``-th frame it is given, whatever that frame's number:
+    a live source drops frames, so on a loaded machine the first frame the localizer sees may
+    already be past a fixed frame number, and no unanchored pose would come before the anchor."""
+
+    def __init__(self, rig=None, floor=None, *, n: int):
+        super().__init__(rig, floor, anchor_at=10**9)  # unanchored until the n-th frame
+        self.n = n
+
+    def process(self, image, *, t: float, frame: int):
+        if self.calls == self.n - 1:
+            self.anchor_at = frame
+        return super().process(image, t=t, frame=frame)
+
+
+def make_app(tmp_path, *, localizer_factory=None, **kwargs):
     anchor_at = kwargs.pop("anchor_at", None)
     settings = Settings(
         data_dir=tmp_path / "data", viser_enabled=False, pose_flush_interval_s=0.05, **kwargs
     )
     return create_app(
         settings,
-        localizer_factory=FakeLocalizer.factory(anchor_at=anchor_at),
+        localizer_factory=localizer_factory or FakeLocalizer.factory(anchor_at=anchor_at),
         source_factory=fake_source_factory,
     )
 
@@ -67,7 +82,9 @@ def apply_reanchor(pose: dict, correction: SE2) -> dict:
 
 
 def test_every_streamed_pose_is_in_the_history_with_the_same_values(tmp_path, rig_floor):
-    with TestClient(make_app(tmp_path, anchor_at=15)) as client:
+    # The 16th frame the localizer handles anchors (its number is >= 15; frames may be dropped).
+    app = make_app(tmp_path, localizer_factory=AnchorsOnItsNthFrame.factory(n=16))
+    with TestClient(app) as client:
         streamed, reanchor = [], None
         # Listening before the run starts (no run yet: the stream follows the next one) sees it all.
         with client.websocket_connect("/ws/poses") as ws:
@@ -89,11 +106,11 @@ def test_every_streamed_pose_is_in_the_history_with_the_same_values(tmp_path, ri
         client.post(f"/api/runs/{run_id}/stop")
         assert reanchor is not None and reanchor["frame"] >= 15  # (a live source may drop frames)
         assert any(not p["anchored"] for p in streamed) and streamed[-1]["anchored"]
+        assert [p["anchored"] for p in streamed[:16]] == [False] * 15 + [True]
+        assert reanchor["frame"] == streamed[15]["frame"]
         correction = SE2(tuple(reanchor["translation_m"]), reanchor["angle_deg"])
-        history = {
-            p["frame"]: p
-            for p in client.get(f"/api/runs/{run_id}/poses", params={"limit": 5000}).json()["data"]
-        }
+        stored_poses = client.get(f"/api/runs/{run_id}/poses", params={"limit": 100_000}).json()
+        history = {p["frame"]: p for p in stored_poses["data"]}
         frames = [p["frame"] for p in streamed]
         assert frames == sorted(frames) and len(set(frames)) == len(frames)
         for pose in streamed:

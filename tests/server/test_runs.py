@@ -14,6 +14,7 @@ from server.settings import Settings
 from server.testing import (
     FAKE_CORRECTION,
     FakeLocalizer,
+    FakeSource,
     fake_pose,
     fake_source_factory,
     write_rig_and_floor,
@@ -25,14 +26,44 @@ def rig_floor(tmp_path):
     return write_rig_and_floor(tmp_path / "inputs")
 
 
+class BurstThenIdleSource(FakeSource):
+    """A live source that delivers ``count`` frames at ``fps`` and then stays open without new
+    frames (a camera whose picture stopped coming), so the run is active and its counts are still."""
+
+    def frames(self):
+        yield from super().frames()
+        self._stop.wait()  # until the run is stopped (close)
+
+
+def source_factory(spec: str, **kwargs):
+    """``burst:N:HZ`` (BurstThenIdleSource), else the fake sources."""
+    kind, _, rest = spec.partition(":")
+    if kind == "burst":
+        count, hz = rest.split(":")
+        return BurstThenIdleSource(int(count), live=True, fps=float(hz))
+    return fake_source_factory(spec, **kwargs)
+
+
 def make_client(tmp_path, *, anchor_at=None, delay_s=0.0, **settings) -> TestClient:
     settings.setdefault("viser_enabled", False)
     app = create_app(
         Settings(data_dir=tmp_path / "data", pose_flush_interval_s=0.05, **settings),
         localizer_factory=FakeLocalizer.factory(anchor_at=anchor_at, delay_s=delay_s),
-        source_factory=fake_source_factory,
+        source_factory=source_factory,
     )
     return TestClient(app)
+
+
+def wait_until(read, done, *, timeout=60.0, what="the condition"):
+    """``read()`` again and again until ``done(value)``; that value (AssertionError after ``timeout`` s)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = read()
+        if done(value):
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} not reached after {timeout} s: {value}")
+        time.sleep(0.05)
 
 
 def wait_status(client, run_id, statuses=("finished", "stopped", "failed"), timeout=20.0) -> dict:
@@ -156,7 +187,11 @@ def test_anchor_correction_revises_earlier_poses_and_is_announced(tmp_path, rig_
 def test_stop_keeps_every_pose_and_delete_removes_files(tmp_path, rig_floor):
     with make_client(tmp_path) as client:
         run = start(client, "fakelive:0:50", rig_floor)
-        time.sleep(0.4)
+        wait_until(
+            lambda: client.get(f"/api/runs/{run['id']}").json(),
+            lambda r: r["frames"] >= 5,
+            what="5 frames localized",
+        )
         stopped = client.post(f"/api/runs/{run['id']}/stop").json()
         assert stopped["status"] == "stopped" and stopped["frames"] > 0
         assert client.get(f"/api/runs/{run['id']}/poses").json()["count"] == stopped["frames"]
@@ -169,20 +204,35 @@ def test_stop_keeps_every_pose_and_delete_removes_files(tmp_path, rig_floor):
 
 
 def test_live_run_reports_stats_and_counts_drops(tmp_path, rig_floor):
-    with make_client(
-        tmp_path, delay_s=0.05
-    ) as client:  # 20 frames/s localizer, 200 frames/s source
-        run = start(client, "fakelive:0:200", rig_floor)
-        time.sleep(0.8)
-        live = client.get(f"/api/runs/{run['id']}").json()
+    # A 20 frames/s localizer behind a burst of 200 frames at 200 frames/s: most are dropped.
+    # Once the burst is through, the run is still active but its counters stand still, so the
+    # run's counts and its live stats can be compared exactly (while frames keep coming, the
+    # two are read a moment apart and a loaded machine lets drops happen in between).
+    with make_client(tmp_path, delay_s=0.05) as client:
+        run = start(client, "burst:200:200", rig_floor)
+        url = f"/api/runs/{run['id']}"
+        live = wait_until(  # the last frame is never dropped (nothing newer replaces it)
+            lambda: client.get(url).json(),
+            lambda r: (
+                r["live"] is not None
+                and r["frames"] + r["dropped"] == 200
+                and r["live"]["last_frame"] == 199
+            ),
+            what="every frame of the burst localized or dropped",
+        )
+        assert live["status"] == "running"
         assert live["live"]["frames_per_s"] > 0 and live["live"]["latency_ms"] >= 50
         assert live["live"]["dropped"] > 0 and live["dropped"] == live["live"]["dropped"]
-        stats = client.get(f"/api/runs/{run['id']}/stats").json()
-        assert stats["dropped"] >= live["live"]["dropped"]
+        stats = client.get(f"{url}/stats").json()
+        assert stats["dropped"] == live["live"]["dropped"]
         assert client.get("/health").json()["runs_active"] == 1
-        stopped = client.post(f"/api/runs/{run['id']}/stop").json()
-        assert stopped["dropped"] > 0
-        assert client.get(f"/api/runs/{run['id']}/stats").status_code == 404
+        stopped = client.post(f"{url}/stop").json()
+        assert (stopped["status"], stopped["dropped"], stopped["frames"]) == (
+            "stopped",
+            live["dropped"],
+            live["frames"],
+        )
+        assert client.get(f"{url}/stats").status_code == 404
 
 
 def test_crud_functions_work_without_http(tmp_path, rig_floor):
