@@ -360,8 +360,10 @@ def update_rig_camera(result: IntrinsicsResult, path: str | Path, *, force: bool
 
     A new file gets a rig with only the camera and the default crosshair.  An
     existing file keeps all its other sections.  If the file already records a
-    calibration with a lower RMS error, CalibrationError is raised unless
-    ``force``.  Returns the rig as written.
+    better calibration, CalibrationError is raised unless ``force``: one with a
+    lower RMS error, or one from more images that covered more of the frame
+    (RMS alone is not comparable across photo sets: fewer views fit more
+    tightly).  Returns the rig as written.
     """
     path = Path(path)
     section = result.report_section()
@@ -376,11 +378,10 @@ def update_rig_camera(result: IntrinsicsResult, path: str | Path, *, force: bool
         return rig
     rig = load_rig(path)
     previous = rig.extra.get(INTRINSICS_SECTION)
-    previous_rms = previous.get("rms_px") if isinstance(previous, dict) else None
-    if isinstance(previous_rms, int | float) and previous_rms < result.rms_px and not force:
+    reason = _better_previous(previous, section) if isinstance(previous, dict) else None
+    if reason is not None and not force:
         raise CalibrationError(
-            f"{path} already holds a better calibration (RMS {previous_rms:.3f} px < {result.rms_px:.3f} px); "
-            "not overwritten (use --force to replace it)"
+            f"{path} already holds a better calibration ({reason}); not overwritten (use --force to replace it)"
         )
     if rig.topdown is not None and not np.allclose(rig.camera.K, result.camera.K, rtol=1e-6):
         log.warning(
@@ -395,6 +396,22 @@ def update_rig_camera(result: IntrinsicsResult, path: str | Path, *, force: bool
 
 
 # --------------------------------------------------------------------------- helpers
+def _better_previous(previous: dict, new: dict) -> str | None:
+    """Why the stored calibration beats the new one, or None."""
+    def number(section: dict, key: str) -> float | None:
+        value = section.get(key)
+        return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+
+    old_rms, new_rms = number(previous, "rms_px"), number(new, "rms_px")
+    if old_rms is not None and new_rms is not None and old_rms < new_rms:
+        return f"RMS {old_rms:.3f} px < {new_rms:.3f} px"
+    old_n, new_n = number(previous, "images_used"), number(new, "images_used")
+    old_cov, new_cov = number(previous, "coverage"), number(new, "coverage")
+    if None not in (old_n, new_n, old_cov, new_cov) and old_n > new_n and old_cov > new_cov:  # type: ignore[operator]
+        return f"{old_n:.0f} images covering {old_cov:.0%} of the frame vs {new_n:.0f} covering {new_cov:.0%}"
+    return None
+
+
 def _check_arguments(*, board: tuple[int, int], square_m: float, model: str) -> None:
     if model not in CAMERA_MODELS:
         raise CalibrationError(f"model: expected fisheye or pinhole, got {model!r}")

@@ -356,6 +356,19 @@ def test_existing_better_rig_is_not_overwritten(tmp_path, pinhole_result):
     assert updated.extra["intrinsics"]["board"] == "9x6"
 
 
+def test_a_lower_rms_from_fewer_images_does_not_replace_a_broader_calibration(tmp_path, pinhole_result):
+    # A 4-photo calibration fits tighter (lower RMS) than a 14-photo one; it is not better for that.
+    rig_path = tmp_path / "rig.yaml"
+    update_rig_camera(pinhole_result, rig_path)
+    data = yaml.safe_load(rig_path.read_text())
+    data["intrinsics"].update(rms_px=pinhole_result.rms_px + 0.05, images_used=40, coverage=0.99)
+    rig_path.write_text(yaml.safe_dump(data))
+    with pytest.raises(CalibrationError, match="40 images covering 99%"):
+        update_rig_camera(pinhole_result, rig_path)
+    update_rig_camera(pinhole_result, rig_path, force=True)
+    assert load_rig(rig_path).extra["intrinsics"]["images_used"] == len(pinhole_result.used)
+
+
 def test_cli_writes_a_new_rig(tmp_path, pinhole_paths, capsys):
     rig_path = tmp_path / "rig.yaml"
     code = main(

@@ -13,22 +13,13 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from groundgazer.geometry import SE2, wrap_deg
+from groundgazer.poses import CSV_COLUMNS
 from server.app import create_app
 from server.live import LiveHub
 from server.settings import Settings
 from server.testing import FakeLocalizer, ServerThread, fake_source_factory, write_rig_and_floor
 
-POSE_FIELDS = (
-    "frame",
-    "t",
-    "x_m",
-    "y_m",
-    "theta_deg",
-    "status",
-    "anchored",
-    "square_i",
-    "square_j",
-)
+POSE_FIELDS = CSV_COLUMNS  # the CSV fields every streamed pose carries
 
 
 @pytest.fixture
