@@ -3,7 +3,7 @@
 Lifespan: open the database (WAL) and create missing tables (ours and the
 labeler's), mark runs a crash left 'running' as 'interrupted', start the run
 manager (and the run of ``settings.start_source``), start the viser scene when
-``server/viser_scene.py`` exists and ``settings.viser_enabled``; on shutdown stop
+the ``server/viser/`` package exists and ``settings.viser_enabled``; on shutdown stop
 them in reverse order (active runs become 'stopped', every pending pose is written).
 
 Routers: one module per resource in ``server/routes/`` exposing ``router``;
@@ -58,9 +58,9 @@ def _start_viser(settings: Settings, manager: RunManager):
     if not settings.viser_enabled:
         return None
     try:
-        viser_scene = importlib.import_module("server.viser_scene")
+        viser_scene = importlib.import_module("server.viser")
     except ModuleNotFoundError as exc:
-        if exc.name != "server.viser_scene":
+        if exc.name != "server.viser":
             raise
         return None
     try:

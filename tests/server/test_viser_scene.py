@@ -11,7 +11,7 @@ from groundgazer.camera import CameraModel
 from groundgazer.floor import FloorMap, Marker, default_floor
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Mount, Rig
-from server.viser_scene import (
+from server.viser import (
     FLOOR_RGB,
     STATUS_RGB,
     LabelMark,
