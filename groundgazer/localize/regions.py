@@ -50,23 +50,8 @@ class FloorWindow:
         rows, cols = shape
         c, r = np.meshgrid(np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64))
         robot = origin + c.reshape(-1, 1) * col + r.reshape(-1, 1) * row
-        px = rig.pixels_from_robot(robot)
-        w, h = rig.camera.size
-        with np.errstate(invalid="ignore"):
-            valid = (
-                np.isfinite(px).all(axis=1)
-                & (px[:, 0] >= 0)
-                & (px[:, 0] <= w - 1)
-                & (px[:, 1] >= 0)
-                & (px[:, 1] <= h - 1)
-            )
-        px = np.where(valid[:, None], px, -10.0).astype(np.float32)
-        map1, map2 = cv2.convertMaps(
-            np.ascontiguousarray(px[:, 0].reshape(rows, cols)),
-            np.ascontiguousarray(px[:, 1].reshape(rows, cols)),
-            cv2.CV_16SC2,
-        )
-        return cls(origin, col, row, (rows, cols), map1, map2, valid.reshape(rows, cols))
+        map1, map2, valid = _remap_tables(rig, robot, rows, cols)
+        return cls(origin, col, row, (rows, cols), map1, map2, valid)
 
     def sample(self, image: np.ndarray) -> np.ndarray:
         """The window's view of a raw image (any channel count), bilinear, outside -> 0."""
@@ -148,22 +133,7 @@ def arm_strip(
         stations[r.astype(int).ravel()][:, None] * along
         + (-across_half_m + c.ravel() * across_step_m)[:, None] * across
     )
-    px = rig.pixels_from_robot(robot)
-    w, h = rig.camera.size
-    with np.errstate(invalid="ignore"):
-        valid = (
-            np.isfinite(px).all(axis=1)
-            & (px[:, 0] >= 0)
-            & (px[:, 0] <= w - 1)
-            & (px[:, 1] >= 0)
-            & (px[:, 1] <= h - 1)
-        )
-    px = np.where(valid[:, None], px, -10.0).astype(np.float32)
-    map1, map2 = cv2.convertMaps(
-        np.ascontiguousarray(px[:, 0].reshape(rows, cols)),
-        np.ascontiguousarray(px[:, 1].reshape(rows, cols)),
-        cv2.CV_16SC2,
-    )
+    map1, map2, valid = _remap_tables(rig, robot, rows, cols)
     # The window's own (origin, steps) describe only the across direction exactly
     # when stations are evenly spaced; keep them for completeness.
     window = FloorWindow(
@@ -173,7 +143,7 @@ def arm_strip(
         shape=(rows, cols),
         map1=map1,
         map2=map2,
-        valid=valid.reshape(rows, cols),
+        valid=valid,
     )
     return window, stations
 
@@ -197,3 +167,29 @@ def stack_windows(first: FloorWindow, second: FloorWindow) -> FloorWindow:
         map2=np.vstack([first.map2, second.map2]),
         valid=np.vstack([first.valid, second.valid]),
     )
+
+
+def _remap_tables(
+    rig: Rig, points_robot_m: np.ndarray, rows: int, cols: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fixed-point remap tables sampling the raw frame at robot floor points laid out ``rows x cols``.
+
+    Returns (map1, map2, valid) with ``valid`` (rows, cols) True where the point falls inside the frame.
+    """
+    px = rig.pixels_from_robot(points_robot_m)
+    w, h = rig.camera.size
+    with np.errstate(invalid="ignore"):
+        valid = (
+            np.isfinite(px).all(axis=1)
+            & (px[:, 0] >= 0)
+            & (px[:, 0] <= w - 1)
+            & (px[:, 1] >= 0)
+            & (px[:, 1] <= h - 1)
+        )
+    px = np.where(valid[:, None], px, -10.0).astype(np.float32)
+    map1, map2 = cv2.convertMaps(
+        np.ascontiguousarray(px[:, 0].reshape(rows, cols)),
+        np.ascontiguousarray(px[:, 1].reshape(rows, cols)),
+        cv2.CV_16SC2,
+    )
+    return map1, map2, valid.reshape(rows, cols)
