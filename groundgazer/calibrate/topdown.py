@@ -39,8 +39,8 @@ from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import (
-    QUADRANT_OFFSET,
     candidates_from_quadrants,
+    corner_and_quadrant_points,
     fit_lattice_homography,
     refine_corners,
 )
@@ -51,10 +51,6 @@ from groundgazer.localize.measure import RigRegions, measure_frame
 from groundgazer.rig import Crosshair, Rig, TopDown
 
 log = logging.getLogger(__name__)
-
-_QUADRANT_STEPS = (
-    np.array([[0, 0], [1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * QUADRANT_OFFSET
-)
 
 
 @dataclass(frozen=True)
@@ -397,7 +393,7 @@ def _grow_lattice(
         idx = np.array(
             [(p, q) for p in range(-ring, ring + 2) for q in range(-ring, ring + 2)], dtype=np.int64
         )
-        points = (idx[:, None, :] + _QUADRANT_STEPS[None]).reshape(-1, 2)
+        points = corner_and_quadrant_points(idx)
         px = camera.distort_normalized(apply_homography(H, points)).reshape(-1, 5, 2)
         candidates = candidates_from_quadrants(
             idx, px, window_frac=config.corner_window_frac, window_px=config.corner_window_px

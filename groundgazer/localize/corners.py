@@ -22,6 +22,17 @@ from groundgazer.geometry import apply_homography
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.005)
 QUADRANT_OFFSET = 0.15  # quadrant test points at +-0.15 squares along both lattice axes
+_QUADRANT_STEPS = (
+    np.array([[0, 0], [1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * QUADRANT_OFFSET
+)
+
+
+def corner_and_quadrant_points(lattice_idx: np.ndarray) -> np.ndarray:
+    """Lattice points ``(N*5,2)``: each corner followed by its four quadrant test points
+    (++, -+, --, +-), the layout ``candidates_from_quadrants`` takes once mapped to pixels."""
+    return (np.asarray(lattice_idx, dtype=np.float64)[:, None, :] + _QUADRANT_STEPS[None]).reshape(
+        -1, 2
+    )
 
 
 @dataclass(frozen=True)

@@ -16,10 +16,10 @@ from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import (
-    QUADRANT_OFFSET,
     LatticeHomography,
     RefinedCorners,
     candidates_from_quadrants,
+    corner_and_quadrant_points,
     fit_lattice_homography,
     refine_corners,
 )
@@ -35,9 +35,6 @@ from groundgazer.localize.regions import FloorWindow, arm_strip, square_window, 
 from groundgazer.localize.vibration import VibrationModel
 from groundgazer.rig import Rig
 
-_QUADRANT_STEPS = (
-    np.array([[0, 0], [1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * QUADRANT_OFFSET
-)
 LASER_SIGMA_M = (
     0.0012  # typical laser line sigma on the floor (only sets smoothing and centroid windows)
 )
@@ -231,7 +228,7 @@ def _corners_and_homography(
     near = distance <= 1.35 * square_m
     if near.sum() < 6:
         near = np.argsort(np.argsort(distance)) < 6  # the six nearest
-    points = (lattice_idx[:, None, :] + _QUADRANT_STEPS[None]).reshape(-1, 2)
+    points = corner_and_quadrant_points(lattice_idx)
     coarse_px = rig.pixels_from_robot(estimate.robot_from_lattice(points)).reshape(-1, 5, 2)
     first = _refine(
         image,

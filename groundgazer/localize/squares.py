@@ -31,9 +31,9 @@ import numpy as np
 from groundgazer.camera import CameraModel
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.corners import (
-    QUADRANT_OFFSET,
     RefinedCorners,
     candidates_from_quadrants,
+    corner_and_quadrant_points,
     fit_lattice_homography,
     refine_corners,
 )
@@ -41,10 +41,6 @@ from groundgazer.localize.lattice import estimate_lattice, lattice_mask
 from groundgazer.localize.regions import FloorWindow
 
 log = logging.getLogger(__name__)
-
-_QUADRANT_STEPS = (
-    np.array([[0, 0], [1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=np.float64) * QUADRANT_OFFSET
-)
 
 
 @dataclass(frozen=True)
@@ -148,7 +144,7 @@ def detect_squares(
         window.valid.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=int(0.3 * pitch) + 1
     ).astype(bool)
     lattice_idx = _lattice_indices_covering(estimate.lattice_from_robot, gray.shape)
-    points = (lattice_idx[:, None, :] + _QUADRANT_STEPS[None]).reshape(-1, 2)
+    points = corner_and_quadrant_points(lattice_idx)
 
     def refine(
         px5: np.ndarray, idx: np.ndarray, max_shift_frac: float, contrast_dn: float
