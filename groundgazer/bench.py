@@ -51,10 +51,15 @@ class PresetResult:
 
     def format(self) -> str:
         stages = ", ".join(f"{name} {ms:.2f}" for name, ms in self.stage_ms.items())
-        statuses = ", ".join(f"{name} {count}" for name, count in sorted(self.status_counts.items()))
+        statuses = ", ".join(
+            f"{name} {count}" for name, count in sorted(self.status_counts.items())
+        )
         return "\n".join(
             [
-                self.table.format(compare_paper=True, title=f"== preset {self.preset}: {self.frames} frames, seed {self.seed} =="),
+                self.table.format(
+                    compare_paper=True,
+                    title=f"== preset {self.preset}: {self.frames} frames, seed {self.seed} ==",
+                ),
                 f"statuses: {statuses}",
                 f"speed (one core): {self.fps:.1f} frames/s = JPEG decode {self.decode_ms:.1f} ms + localize {self.localize_ms:.1f} ms (medians)",
                 f"localize stages (median ms): {stages}",
@@ -108,7 +113,9 @@ def _simulator_fingerprint() -> str:
     return digest.hexdigest()[:16]
 
 
-def run_preset(preset: str, *, frames: int, seed: int, cache_dir: Path, progress: bool = True) -> PresetResult:
+def run_preset(
+    preset: str, *, frames: int, seed: int, cache_dir: Path, progress: bool = True
+) -> PresetResult:
     from groundgazer.localize import Localizer
 
     cv2.setNumThreads(1)
@@ -167,7 +174,15 @@ def machine_description() -> str:
 
 
 def run_benchmark(
-    presets: Sequence[str], *, frames: int, seed: int, cache_dir: Path | None = None, progress: bool = True
+    presets: Sequence[str],
+    *,
+    frames: int,
+    seed: int,
+    cache_dir: Path | None = None,
+    progress: bool = True,
 ) -> list[PresetResult]:
     cache = cache_dir or default_cache_dir()
-    return [run_preset(name, frames=frames, seed=seed, cache_dir=cache, progress=progress) for name in presets]
+    return [
+        run_preset(name, frames=frames, seed=seed, cache_dir=cache, progress=progress)
+        for name in presets
+    ]

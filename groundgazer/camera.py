@@ -42,9 +42,13 @@ class CameraModel:
         if self.model == "fisheye" and D.size != 4:
             raise RigError(f"camera.D: a fisheye camera needs 4 coefficients, got {D.size}")
         if self.model == "pinhole" and D.size not in (0, 4, 5, 8):
-            raise RigError(f"camera.D: a pinhole camera needs 0, 4, 5 or 8 coefficients, got {D.size}")
+            raise RigError(
+                f"camera.D: a pinhole camera needs 0, 4, 5 or 8 coefficients, got {D.size}"
+            )
         if self.width <= 0 or self.height <= 0:
-            raise RigError(f"camera.width/height: expected positive integers, got {self.width}x{self.height}")
+            raise RigError(
+                f"camera.width/height: expected positive integers, got {self.width}x{self.height}"
+            )
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "D", D)
 
@@ -69,7 +73,11 @@ class CameraModel:
             t2 = theta * theta
             theta_d = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
             with np.errstate(invalid="ignore", divide="ignore"):
-                scale = np.where(r_xy > 1e-12, theta_d / np.maximum(r_xy, 1e-300), 1.0 / np.where(Z > 0, Z, np.nan))
+                scale = np.where(
+                    r_xy > 1e-12,
+                    theta_d / np.maximum(r_xy, 1e-300),
+                    1.0 / np.where(Z > 0, Z, np.nan),
+                )
             xd, yd = X * scale, Y * scale
         else:
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -135,7 +143,9 @@ class CameraModel:
             xn = (px[:, 0] - K[0, 2] - K[0, 1] * yn) / K[0, 0]
             return np.stack([xn, yn], axis=-1)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-        return points2(cv2.undistortPoints(as_cv_points(px), self.K, self.D, None, None, None, criteria))
+        return points2(
+            cv2.undistortPoints(as_cv_points(px), self.K, self.D, None, None, None, criteria)
+        )
 
     def scaled(self, factor: float) -> CameraModel:
         """The same lens at ``factor`` times the resolution (for reduced-size processing)."""
@@ -146,7 +156,9 @@ class CameraModel:
         # principal point moves by (factor - 1) / 2.
         K[0, 2] += (factor - 1) / 2
         K[1, 2] += (factor - 1) / 2
-        return CameraModel(self.model, round(self.width * factor), round(self.height * factor), K, self.D.copy())
+        return CameraModel(
+            self.model, round(self.width * factor), round(self.height * factor), K, self.D.copy()
+        )
 
     def to_dict(self) -> dict:
         return {

@@ -85,17 +85,25 @@ class FloorMap:
 def validate_floor(floor: FloorMap, *, where: str) -> None:
     """Raise FloorMapError (one line naming the field) if the floor is inconsistent."""
     if not floor.square_size_m > 0:
-        raise FloorMapError(f"{where}: square_size_m: expected a positive number, got {floor.square_size_m!r}")
+        raise FloorMapError(
+            f"{where}: square_size_m: expected a positive number, got {floor.square_size_m!r}"
+        )
     if floor.columns <= 0 or floor.rows <= 0:
-        raise FloorMapError(f"{where}: columns/rows: expected positive integers, got {floor.columns}x{floor.rows}")
+        raise FloorMapError(
+            f"{where}: columns/rows: expected positive integers, got {floor.columns}x{floor.rows}"
+        )
     if floor.even_color not in COLORS:
-        raise FloorMapError(f"{where}: even_color: expected blue or white, got {floor.even_color!r}")
+        raise FloorMapError(
+            f"{where}: even_color: expected blue or white, got {floor.even_color!r}"
+        )
     seen_payloads: dict[str, int] = {}
     seen_squares: dict[tuple[int, int], int] = {}
     for index, marker in enumerate(floor.markers):
         field_name = f"markers[{index}]"
         if marker.kind not in MARKER_KINDS:
-            raise FloorMapError(f"{where}: {field_name}.kind: expected one of {', '.join(MARKER_KINDS)}, got {marker.kind!r}")
+            raise FloorMapError(
+                f"{where}: {field_name}.kind: expected one of {', '.join(MARKER_KINDS)}, got {marker.kind!r}"
+            )
         if not floor.contains_square(*marker.square):
             raise FloorMapError(
                 f"{where}: {field_name}.square: {list(marker.square)} is off the {floor.columns}x{floor.rows} grid"
@@ -110,9 +118,13 @@ def validate_floor(floor: FloorMap, *, where: str) -> None:
             )
         size = marker.size_m if marker.size_m is not None else 0.6 * floor.square_size_m
         if not 0 < size <= floor.square_size_m:
-            raise FloorMapError(f"{where}: {field_name}.size_m: must be in (0, square_size_m], got {size!r}")
+            raise FloorMapError(
+                f"{where}: {field_name}.size_m: must be in (0, square_size_m], got {size!r}"
+            )
         if marker.kind == "aruco" and not marker.payload.isdigit():
-            raise FloorMapError(f"{where}: {field_name}.payload: an aruco payload is the marker id as digits, got {marker.payload!r}")
+            raise FloorMapError(
+                f"{where}: {field_name}.payload: an aruco payload is the marker id as digits, got {marker.payload!r}"
+            )
         seen_payloads[marker.payload] = index
         seen_squares[marker.square] = index
 
@@ -213,4 +225,6 @@ def default_floor(
     ``groundgazer.floormaker.make_floor``'s, the one ``groundgazer floor make`` prints."""
     from groundgazer.floormaker import make_floor  # floormaker builds on this module
 
-    return make_floor(columns=columns, rows=rows, square_m=square_size_m, marker_every=marker_every, kind=kind)
+    return make_floor(
+        columns=columns, rows=rows, square_m=square_size_m, marker_every=marker_every, kind=kind
+    )

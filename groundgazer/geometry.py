@@ -50,7 +50,9 @@ class SE2:
     @classmethod
     def from_matrix(cls, T: np.ndarray) -> SE2:
         T = np.asarray(T, dtype=np.float64)
-        return cls((float(T[0, 2]), float(T[1, 2])), float(np.rad2deg(np.arctan2(T[1, 0], T[0, 0]))))
+        return cls(
+            (float(T[0, 2]), float(T[1, 2])), float(np.rad2deg(np.arctan2(T[1, 0], T[0, 0])))
+        )
 
     def as_matrix(self) -> np.ndarray:
         T = np.eye(3)

@@ -55,7 +55,9 @@ class FrameErrors:
         n = len(self.frame)
         for name in ("t", "e_x_m", "e_y_m", "e_theta_deg", "wrong_square"):
             if getattr(self, name).shape != (n,):
-                raise ValueError(f"FrameErrors.{name}: expected shape ({n},), got {getattr(self, name).shape}")
+                raise ValueError(
+                    f"FrameErrors.{name}: expected shape ({n},), got {getattr(self, name).shape}"
+                )
         if len(self.status) != n:
             raise ValueError(f"FrameErrors.status: expected {n} entries, got {len(self.status)}")
 
@@ -140,7 +142,10 @@ class ErrorTable:
 
         return {
             "units": {"x": "mm", "y": "mm", "theta": "deg"},
-            "rows": {name: {k: clean(v) for k, v in zip(STAT_NAMES, s.values(), strict=True)} for name, s in self.rows().items()},
+            "rows": {
+                name: {k: clean(v) for k, v in zip(STAT_NAMES, s.values(), strict=True)}
+                for name, s in self.rows().items()
+            },
             "n_frames": self.n_frames,
             "n_with_pose": self.n_with_pose,
             "coverage": clean(self.coverage),
@@ -156,7 +161,9 @@ class ErrorTable:
         lines += ["Errors: x and y in mm, theta in degrees", header, "-" * len(header)]
         for name, stats in self.rows().items():
             label = {"x": "x", "y": "y", "theta": "theta"}[name]
-            line = f"{label:8}" + "".join(f"{v:8.2f}" if name != "theta" else f"{v:8.3f}" for v in stats.values())
+            line = f"{label:8}" + "".join(
+                f"{v:8.2f}" if name != "theta" else f"{v:8.3f}" for v in stats.values()
+            )
             if compare_paper:
                 line += "   |       " + "".join(f"{v:7.2f}" for v in PAPER_TABLE_I[name])
             lines.append(line)
@@ -175,7 +182,9 @@ def _square_of(pose: Pose, floor: FloorMap | None) -> tuple[int, int] | None:
     return None
 
 
-def compute_errors(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: FloorMap | None = None) -> FrameErrors:
+def compute_errors(
+    truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: FloorMap | None = None
+) -> FrameErrors:
     """Match estimates to truth by frame number and compute per-frame errors.
 
     Truth frames without a true pose are left out.  ``floor`` lets squares be
@@ -206,7 +215,9 @@ def compute_errors(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: Fl
         ey.append(float(est.y_m) - float(true.y_m))  # type: ignore[arg-type]
         et.append(float(wrap_deg(float(est.theta_deg) - float(true.theta_deg))))  # type: ignore[arg-type]
         true_square, est_square = _square_of(true, floor), _square_of(est, floor)
-        squares_differ = true_square is not None and est_square is not None and true_square != est_square
+        squares_differ = (
+            true_square is not None and est_square is not None and true_square != est_square
+        )
         wrong.append(squares_differ and float(np.hypot(ex[-1], ey[-1])) > WRONG_SQUARE_MIN_ERROR_M)
         status.append(str(est.status))
     return FrameErrors(
@@ -231,7 +242,9 @@ def table_from_errors(errors: FrameErrors) -> ErrorTable:
     )
 
 
-def error_table(truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: FloorMap | None = None) -> ErrorTable:
+def error_table(
+    truth: Sequence[Pose], estimate: Sequence[Pose], *, floor: FloorMap | None = None
+) -> ErrorTable:
     """The paper's Table I for ``estimate`` against ``truth``."""
     return table_from_errors(compute_errors(truth, estimate, floor=floor))
 
@@ -240,6 +253,7 @@ def errors_csv_lines(errors: FrameErrors) -> list[str]:
     """Per-frame errors as CSV lines (header first): frame,t,e_x_mm,e_y_mm,e_theta_deg,wrong_square,status."""
     lines = ["frame,t,e_x_mm,e_y_mm,e_theta_deg,wrong_square,status\n"]
     for i in range(len(errors.frame)):
+
         def num(v: float, fmt: str) -> str:
             return "" if not np.isfinite(v) else format(v, fmt)
 

@@ -13,7 +13,11 @@ import numpy as np
 
 from groundgazer.metrics import FrameErrors
 
-AXES = (("e_x_m", "x", "mm", 1000.0), ("e_y_m", "y", "mm", 1000.0), ("e_theta_deg", "θ", "deg", 1.0))
+AXES = (
+    ("e_x_m", "x", "mm", 1000.0),
+    ("e_y_m", "y", "mm", 1000.0),
+    ("e_theta_deg", "θ", "deg", 1.0),
+)
 
 
 def _pyplot():
@@ -45,10 +49,17 @@ def cdf_figure(errors: FrameErrors):
     plt = _pyplot()
     fig, (ax_pos, ax_theta) = plt.subplots(1, 2, figsize=(8, 3.4), constrained_layout=True)
     for field, label, unit, scale in AXES:
-        values = np.sort(np.abs(getattr(errors, field)[np.isfinite(getattr(errors, field))]) * scale)
+        values = np.sort(
+            np.abs(getattr(errors, field)[np.isfinite(getattr(errors, field))]) * scale
+        )
         ax = ax_theta if unit == "deg" else ax_pos
         if values.size:
-            ax.step(values, np.arange(1, values.size + 1) / values.size, where="post", label=f"|e_{label}|")
+            ax.step(
+                values,
+                np.arange(1, values.size + 1) / values.size,
+                where="post",
+                label=f"|e_{label}|",
+            )
         ax.set_xlabel(f"absolute error [{unit}]")
     for ax in (ax_pos, ax_theta):
         ax.set_ylabel("CDF")

@@ -22,7 +22,9 @@ from groundgazer.errors import PoseFileError
 class PoseStatus(StrEnum):
     """Why a frame's pose is what it is."""
 
-    MEASURED = "measured"  # crosshair and squares detected; square identity from a marker in this frame
+    MEASURED = (
+        "measured"  # crosshair and squares detected; square identity from a marker in this frame
+    )
     TRACKED = "tracked"  # detected; square identity carried over from earlier frames
     PREDICTED = "predicted"  # detection failed; constant-velocity prediction
     LOST = "lost"  # no pose
@@ -33,7 +35,17 @@ class PoseStatus(StrEnum):
         return self in (PoseStatus.MEASURED, PoseStatus.TRACKED, PoseStatus.PREDICTED)
 
 
-CSV_COLUMNS = ("frame", "t", "x_m", "y_m", "theta_deg", "status", "anchored", "square_i", "square_j")
+CSV_COLUMNS = (
+    "frame",
+    "t",
+    "x_m",
+    "y_m",
+    "theta_deg",
+    "status",
+    "anchored",
+    "square_i",
+    "square_j",
+)
 
 
 @dataclass(frozen=True)
@@ -126,7 +138,9 @@ def read_poses_csv(path: str | Path) -> list[Pose]:
             reader = csv.DictReader(handle)
             missing = [c for c in CSV_COLUMNS[:5] if c not in (reader.fieldnames or [])]
             if missing:
-                raise PoseFileError(f"{path}: missing column(s) {', '.join(missing)}; expected header {','.join(CSV_COLUMNS[:6])}")
+                raise PoseFileError(
+                    f"{path}: missing column(s) {', '.join(missing)}; expected header {','.join(CSV_COLUMNS[:6])}"
+                )
             return [_pose_from_row(row, path, line) for line, row in enumerate(reader, start=2)]
     except UnicodeDecodeError as exc:
         raise PoseFileError(f"{path}: not a text CSV file") from exc
@@ -164,6 +178,7 @@ def _pose_from_row(row: dict[str, str], path: Path, line: int) -> Pose:
 
 def poses_to_arrays(poses: Sequence[Pose]) -> dict[str, np.ndarray]:
     """Columns as arrays (NaN where a frame has no pose): frame, t, x_m, y_m, theta_deg."""
+
     def col(get) -> np.ndarray:
         return np.array([np.nan if get(p) is None else get(p) for p in poses], dtype=np.float64)
 

@@ -133,12 +133,16 @@ class Rig:
     topdown: TopDown | None = None
     crosshair: Crosshair = field(default_factory=Crosshair)
     mount: Mount | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # sections this version does not know, kept as is
+    extra: dict[str, Any] = field(
+        default_factory=dict
+    )  # sections this version does not know, kept as is
     source: str = "rig"  # file name for messages
 
     def require_topdown(self) -> TopDown:
         if self.topdown is None:
-            raise RigError(f"{self.source}: topdown: missing; run 'groundgazer calibrate topdown' first")
+            raise RigError(
+                f"{self.source}: topdown: missing; run 'groundgazer calibrate topdown' first"
+            )
         return self.topdown
 
     def with_topdown(self, topdown: TopDown) -> Rig:
@@ -149,11 +153,15 @@ class Rig:
 
     def robot_from_pixels(self, pixels: np.ndarray) -> np.ndarray:
         """Raw pixels -> robot floor coordinates (m) through the nominal calibration, ``(N,2)``."""
-        return self.require_topdown().robot_from_normalized(self.camera.undistort_normalized(pixels))
+        return self.require_topdown().robot_from_normalized(
+            self.camera.undistort_normalized(pixels)
+        )
 
     def pixels_from_robot(self, points_robot_m: np.ndarray) -> np.ndarray:
         """Robot floor coordinates (m) -> raw pixels through the nominal calibration, ``(N,2)``."""
-        return self.camera.distort_normalized(self.require_topdown().normalized_from_robot(points_robot_m))
+        return self.camera.distort_normalized(
+            self.require_topdown().normalized_from_robot(points_robot_m)
+        )
 
 
 def rig_from_dict(data: dict, *, where: str = "rig.yaml") -> Rig:
@@ -161,7 +169,9 @@ def rig_from_dict(data: dict, *, where: str = "rig.yaml") -> Rig:
     cam = reader.section("camera")
     model = cam.string("model", choices=CAMERA_MODELS)
     D = cam.get("D", [])
-    if not isinstance(D, list) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in D):
+    if not isinstance(D, list) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in D
+    ):
         raise cam.fail("D", f"expected a list of numbers, got {D!r}")
     try:
         camera = CameraModel(
@@ -177,7 +187,11 @@ def rig_from_dict(data: dict, *, where: str = "rig.yaml") -> Rig:
     if reader.has("topdown"):
         td = reader.section("topdown")
         size = td.get("size_px", [900, 900])
-        if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
+        if not (
+            isinstance(size, list)
+            and len(size) == 2
+            and all(isinstance(v, int) and v > 0 for v in size)
+        ):
             raise td.fail("size_px", f"expected [width, height] positive integers, got {size!r}")
         try:
             topdown = TopDown(
@@ -192,7 +206,9 @@ def rig_from_dict(data: dict, *, where: str = "rig.yaml") -> Rig:
         ch = reader.section("crosshair")
         expected = ch.get("expected_px", None)
         if expected is not None and not (
-            isinstance(expected, list) and len(expected) == 2 and all(isinstance(v, int | float) for v in expected)
+            isinstance(expected, list)
+            and len(expected) == 2
+            and all(isinstance(v, int | float) for v in expected)
         ):
             raise ch.fail("expected_px", f"expected [u, v] pixels, got {expected!r}")
         crosshair = Crosshair(
@@ -212,18 +228,25 @@ def rig_from_dict(data: dict, *, where: str = "rig.yaml") -> Rig:
         )
     known = {"camera", "topdown", "crosshair", "mount"}
     extra = {k: v for k, v in data.items() if k not in known}
-    return Rig(camera=camera, topdown=topdown, crosshair=crosshair, mount=mount, extra=extra, source=where)
+    return Rig(
+        camera=camera, topdown=topdown, crosshair=crosshair, mount=mount, extra=extra, source=where
+    )
 
 
 def rig_to_dict(rig: Rig) -> dict:
     data: dict[str, Any] = {"camera": rig.camera.to_dict()}
     if rig.topdown is not None:
         data["topdown"] = {
-            "H_robot_normalized": [[float(v) for v in row] for row in rig.topdown.H_robot_normalized],
+            "H_robot_normalized": [
+                [float(v) for v in row] for row in rig.topdown.H_robot_normalized
+            ],
             "px_per_m": float(rig.topdown.px_per_m),
             "size_px": [int(v) for v in rig.topdown.size_px],
         }
-    crosshair: dict[str, Any] = {"mode": rig.crosshair.mode, "search_radius_px": float(rig.crosshair.search_radius_px)}
+    crosshair: dict[str, Any] = {
+        "mode": rig.crosshair.mode,
+        "search_radius_px": float(rig.crosshair.search_radius_px),
+    }
     if rig.crosshair.expected_px is not None:
         crosshair["expected_px"] = [float(v) for v in rig.crosshair.expected_px]
     data["crosshair"] = crosshair
@@ -247,6 +270,12 @@ def save_rig(rig: Rig, path: str | Path) -> None:
     write_yaml(path, rig_to_dict(rig))
 
 
-def topdown_from_mount(mount: Mount, *, px_per_m: float = 1800.0, size_px: tuple[int, int] = (900, 900)) -> TopDown:
+def topdown_from_mount(
+    mount: Mount, *, px_per_m: float = 1800.0, size_px: tuple[int, int] = (900, 900)
+) -> TopDown:
     """The exact top-down mapping of a camera whose mount is known (the simulator's truth)."""
-    return TopDown(H_robot_normalized=np.linalg.inv(mount.H_normalized_robot()), px_per_m=px_per_m, size_px=size_px)
+    return TopDown(
+        H_robot_normalized=np.linalg.inv(mount.H_normalized_robot()),
+        px_per_m=px_per_m,
+        size_px=size_px,
+    )

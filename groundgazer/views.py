@@ -72,7 +72,9 @@ class ViewMap:
         if self.name == "topdown":
             topdown = self.rig.topdown
             assert topdown is not None
-            return apply_homography(topdown.H_topdown_robot, topdown.robot_from_normalized(normalized))
+            return apply_homography(
+                topdown.H_topdown_robot, topdown.robot_from_normalized(normalized)
+            )
         return apply_homography(self.K_undistorted, normalized)
 
     def to_raw(self, points_view: np.ndarray) -> np.ndarray:

@@ -71,7 +71,9 @@ class FieldReader:
             raise self.fail(field, f"expected a positive integer, got {value!r}")
         return int(value)
 
-    def string(self, field: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
+    def string(
+        self, field: str, default: Any = ..., *, choices: tuple[str, ...] | None = None
+    ) -> str:
         value = self.get(field, default)
         if not isinstance(value, str):
             raise self.fail(field, f"expected text, got {value!r}")

@@ -58,7 +58,10 @@ class PairStats:
         return cls(float(np.mean(a)), float(np.percentile(a, 95)), float(np.max(a)))
 
     def to_json(self) -> dict:
-        return {k: (None if not np.isfinite(v) else round(v, 4)) for k, v in (("mean", self.mean), ("p95", self.p95), ("max", self.max))}
+        return {
+            k: (None if not np.isfinite(v) else round(v, 4))
+            for k, v in (("mean", self.mean), ("p95", self.p95), ("max", self.max))
+        }
 
 
 @dataclass(frozen=True)
@@ -103,7 +106,9 @@ def frame_agreement(frame: int, records: list[LabelRecord]) -> FrameAgreement:
     ys = np.array([r.y_m for r in records]) * 1000.0
     mean_theta = mean_heading_deg([r.theta_deg for r in records])
     thetas = np.array([wrap_deg(r.theta_deg - mean_theta) for r in records])
-    distances = [float(np.hypot(a.x_m - b.x_m, a.y_m - b.y_m)) * 1000.0 for a, b in combinations(records, 2)]
+    distances = [
+        float(np.hypot(a.x_m - b.x_m, a.y_m - b.y_m)) * 1000.0 for a, b in combinations(records, 2)
+    ]
     return FrameAgreement(
         frame=frame,
         annotators=tuple(r.annotator for r in records),

@@ -90,7 +90,9 @@ class FloorClicks:
     def __post_init__(self) -> None:
         points = np.asarray(self.points_robot_m, dtype=np.float64)
         if points.shape != (4, 2):
-            raise ValueError(f"FloorClicks.points_robot_m: expected shape (4, 2), got {points.shape}")
+            raise ValueError(
+                f"FloorClicks.points_robot_m: expected shape (4, 2), got {points.shape}"
+            )
         object.__setattr__(self, "points_robot_m", points)
 
     @property
@@ -129,10 +131,14 @@ class LabelPose:
     def __post_init__(self) -> None:
         corners = np.asarray(self.corners_world_m, dtype=np.float64)
         if corners.shape != (3, 2):
-            raise ValueError(f"LabelPose.corners_world_m: expected shape (3, 2), got {corners.shape}")
+            raise ValueError(
+                f"LabelPose.corners_world_m: expected shape (3, 2), got {corners.shape}"
+            )
         object.__setattr__(self, "corners_world_m", corners)
         if self.identity not in ("estimate", "square", "corners"):
-            raise ValueError(f"LabelPose.identity: expected estimate, square or corners, got {self.identity!r}")
+            raise ValueError(
+                f"LabelPose.identity: expected estimate, square or corners, got {self.identity!r}"
+            )
 
     @property
     def position_m(self) -> np.ndarray:
@@ -141,7 +147,14 @@ class LabelPose:
     def to_pose(self, frame: int, t: float, *, floor: FloorMap) -> Pose:
         """The label as a ground-truth Pose (square = the square that contains the position)."""
         return Pose(
-            frame, t, self.x_m, self.y_m, self.theta_deg, PoseStatus.MEASURED, True, floor.square_of(self.position_m)
+            frame,
+            t,
+            self.x_m,
+            self.y_m,
+            self.theta_deg,
+            PoseStatus.MEASURED,
+            True,
+            floor.square_of(self.position_m),
         )
 
     def to_json(self) -> dict:
@@ -161,20 +174,31 @@ class LabelPose:
 
 
 # --------------------------------------------------------------------------- inputs
-def clicks_array(crosshair_px: Sequence[float] | np.ndarray, corners_px: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+def clicks_array(
+    crosshair_px: Sequence[float] | np.ndarray, corners_px: Sequence[Sequence[float]] | np.ndarray
+) -> np.ndarray:
     """Stack the clicks as (4, 2) float64 rows P5, P1, P2, P3; raises LabelRejected on bad shapes."""
     try:
         crosshair = np.asarray(crosshair_px, dtype=np.float64)
     except (TypeError, ValueError):
-        raise LabelRejected(f"crosshair_px: expected [u, v] numbers, got {crosshair_px!r}", field="crosshair_px") from None
+        raise LabelRejected(
+            f"crosshair_px: expected [u, v] numbers, got {crosshair_px!r}", field="crosshair_px"
+        ) from None
     try:
         corners = np.asarray(corners_px, dtype=np.float64)
     except (TypeError, ValueError):
-        raise LabelRejected(f"corners_px: expected three [u, v] pairs, got {corners_px!r}", field="corners_px") from None
+        raise LabelRejected(
+            f"corners_px: expected three [u, v] pairs, got {corners_px!r}", field="corners_px"
+        ) from None
     if crosshair.shape != (2,):
-        raise LabelRejected(f"crosshair_px: expected [u, v], got shape {crosshair.shape}", field="crosshair_px")
+        raise LabelRejected(
+            f"crosshair_px: expected [u, v], got shape {crosshair.shape}", field="crosshair_px"
+        )
     if corners.shape != (3, 2):
-        raise LabelRejected(f"corners_px: expected three [u, v] pairs (P1, P2, P3), got shape {corners.shape}", field="corners_px")
+        raise LabelRejected(
+            f"corners_px: expected three [u, v] pairs (P1, P2, P3), got shape {corners.shape}",
+            field="corners_px",
+        )
     return np.vstack([crosshair[None, :], corners])
 
 
@@ -205,11 +229,15 @@ def floor_points(clicks_px: np.ndarray, *, rig: Rig) -> np.ndarray:
     # the camera up to the homography's scale); the expected crosshair pixel
     # (or the principal point) is on the floor by construction.
     reference_px = rig.crosshair.expected_px or (rig.camera.K[0, 2], rig.camera.K[1, 2])
-    reference_w = (H @ np.append(rig.camera.undistort_normalized(np.asarray([reference_px]))[0], 1.0))[2]
+    reference_w = (
+        H @ np.append(rig.camera.undistort_normalized(np.asarray([reference_px]))[0], 1.0)
+    )[2]
     for index, w in enumerate(homogeneous[:, 2]):
         if not np.isfinite(w) or np.sign(w) != np.sign(reference_w) or abs(w) < 1e-12:
             name = POINT_NAMES[index] if len(clicks_px) == 4 else f"point {index}"
-            raise LabelRejected(f"{name} does not look at the floor (beyond the horizon of the top-down calibration)")
+            raise LabelRejected(
+                f"{name} does not look at the floor (beyond the horizon of the top-down calibration)"
+            )
     return homogeneous[:, :2] / homogeneous[:, 2:3]
 
 
@@ -280,12 +308,18 @@ def square_residual_mm(floor_clicks: FloorClicks, *, square_size_m: float) -> fl
     return float(np.sqrt(np.mean(np.sum((fitted - b) ** 2, axis=1))) * 1000.0)
 
 
-def pose_from_identity(floor_clicks: FloorClicks, corners_world_m: np.ndarray) -> tuple[float, float, float]:
+def pose_from_identity(
+    floor_clicks: FloorClicks, corners_world_m: np.ndarray
+) -> tuple[float, float, float]:
     """(x_m, y_m, theta_deg) of the crosshair given the world corners (3, 2) of P1, P2, P3."""
     c1, c2, c3 = np.asarray(corners_world_m, dtype=np.float64)
     u, v = floor_clicks.crosshair_uv
     position = c1 + u * (c2 - c1) + v * (c3 - c1)
     edge_world = c2 - c1
     edge_robot = floor_clicks.edge_x_robot_m
-    theta = wrap_deg(np.degrees(np.arctan2(edge_world[1], edge_world[0]) - np.arctan2(edge_robot[1], edge_robot[0])))
+    theta = wrap_deg(
+        np.degrees(
+            np.arctan2(edge_world[1], edge_world[0]) - np.arctan2(edge_robot[1], edge_robot[0])
+        )
+    )
     return float(position[0]), float(position[1]), float(theta)

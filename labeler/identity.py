@@ -33,8 +33,12 @@ from groundgazer.geometry import wrap_deg
 from groundgazer.poses import Pose
 from labeler.geometry import FloorClicks, LabelRejected, pose_from_identity
 
-HEADING_TOLERANCE_DEG = 30.0  # the estimate must be this close to a naming's heading (they are 90 apart)
-AMBIGUITY_RATIO = 0.5  # ... and at most half as far from the chosen square's reading as from the next one
+HEADING_TOLERANCE_DEG = (
+    30.0  # the estimate must be this close to a naming's heading (they are 90 apart)
+)
+AMBIGUITY_RATIO = (
+    0.5  # ... and at most half as far from the chosen square's reading as from the next one
+)
 
 
 @dataclass(frozen=True)
@@ -48,11 +52,15 @@ class CornerIdentity:
     def __post_init__(self) -> None:
         corners = np.asarray(self.corners_world_m, dtype=np.float64)
         if corners.shape != (3, 2):
-            raise ValueError(f"CornerIdentity.corners_world_m: expected shape (3, 2), got {corners.shape}")
+            raise ValueError(
+                f"CornerIdentity.corners_world_m: expected shape (3, 2), got {corners.shape}"
+            )
         object.__setattr__(self, "corners_world_m", corners)
 
 
-def square_namings(square: tuple[int, int], *, floor: FloorMap, handedness: int) -> list[CornerIdentity]:
+def square_namings(
+    square: tuple[int, int], *, floor: FloorMap, handedness: int
+) -> list[CornerIdentity]:
     """The 4 namings of square (i, j)'s corners as (P1, P2, P3) with the given handedness (+1 CCW, -1 CW)."""
     ccw = floor.square_corners_m(*square)  # counter-clockwise from (i*s, j*s)
     namings = []
@@ -61,7 +69,11 @@ def square_namings(square: tuple[int, int], *, floor: FloorMap, handedness: int)
         p2, p3 = (ahead, behind) if handedness > 0 else (behind, ahead)
         edge = p2 - ccw[k]
         namings.append(
-            CornerIdentity(np.vstack([ccw[k], p2, p3]), (int(square[0]), int(square[1])), "x" if abs(edge[0]) > abs(edge[1]) else "y")
+            CornerIdentity(
+                np.vstack([ccw[k], p2, p3]),
+                (int(square[0]), int(square[1])),
+                "x" if abs(edge[0]) > abs(edge[1]) else "y",
+            )
         )
     return namings
 
@@ -73,20 +85,28 @@ def identity_from_corners(
     try:
         corners = np.asarray(corners_world_m, dtype=np.float64)
     except (TypeError, ValueError):
-        raise LabelRejected(f"corners_world_m: expected three [x, y] pairs, got {corners_world_m!r}", field="corners_world_m") from None
+        raise LabelRejected(
+            f"corners_world_m: expected three [x, y] pairs, got {corners_world_m!r}",
+            field="corners_world_m",
+        ) from None
     if corners.shape != (3, 2) or not np.all(np.isfinite(corners)):
-        raise LabelRejected(f"corners_world_m: expected three finite [x, y] pairs in metres, got {corners.tolist()}", field="corners_world_m")
+        raise LabelRejected(
+            f"corners_world_m: expected three finite [x, y] pairs in metres, got {corners.tolist()}",
+            field="corners_world_m",
+        )
     s = floor.square_size_m
     grid = np.round(corners / s)
     if np.max(np.abs(corners - grid * s)) > 5e-4:
         raise LabelRejected(
-            f"corners_world_m: {corners.tolist()} are not chessboard corners (multiples of {s:.5f} m)", field="corners_world_m"
+            f"corners_world_m: {corners.tolist()} are not chessboard corners (multiples of {s:.5f} m)",
+            field="corners_world_m",
         )
     steps = grid[1:] - grid[0]  # in squares: must be unit steps along the two different axes
     cross = steps[0][0] * steps[1][1] - steps[0][1] * steps[1][0]
     if not all(np.sum(np.abs(step)) == 1 for step in steps) or cross == 0:
         raise LabelRejected(
-            "corners_world_m: P2 and P3 must be the two corners next to P1 (one along x, one along y)", field="corners_world_m"
+            "corners_world_m: P2 and P3 must be the two corners next to P1 (one along x, one along y)",
+            field="corners_world_m",
         )
     if np.sign(cross) != handedness:
         raise LabelRejected(
@@ -95,7 +115,10 @@ def identity_from_corners(
         )
     square = (int(np.min(grid[:, 0])), int(np.min(grid[:, 1])))
     if not floor.contains_square(*square):
-        raise LabelRejected(f"corners_world_m: square {list(square)} is off the {floor.columns}x{floor.rows} floor", field="corners_world_m")
+        raise LabelRejected(
+            f"corners_world_m: square {list(square)} is off the {floor.columns}x{floor.rows} floor",
+            field="corners_world_m",
+        )
     return CornerIdentity(grid * s, square, "x" if steps[0][0] != 0 else "y")
 
 
@@ -103,7 +126,8 @@ def _usable_heading(estimate: Pose | None, *, need: str) -> float:
     """The estimate's heading (degrees), if it can name the corners."""
     if estimate is None or estimate.theta_deg is None or not np.isfinite(estimate.theta_deg):
         raise LabelRejected(
-            f"the frame has no estimate to tell which corners were clicked; give {need}", field="estimate"
+            f"the frame has no estimate to tell which corners were clicked; give {need}",
+            field="estimate",
         )
     if not estimate.anchored:
         raise LabelRejected(
@@ -129,19 +153,32 @@ def resolve_identity(
     """
     handedness = floor_clicks.handedness
     if corners_world_m is not None:
-        return identity_from_corners(corners_world_m, floor=floor, handedness=handedness), "corners", 1
+        return (
+            identity_from_corners(corners_world_m, floor=floor, handedness=handedness),
+            "corners",
+            1,
+        )
     if square is not None:
-        if len(square) != 2 or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in square):
+        if len(square) != 2 or not all(
+            isinstance(v, int | np.integer) and not isinstance(v, bool) for v in square
+        ):
             raise LabelRejected(f"square: expected [i, j] integers, got {square!r}", field="square")
         if not floor.contains_square(int(square[0]), int(square[1])):
-            raise LabelRejected(f"square: {list(square)} is off the {floor.columns}x{floor.rows} floor", field="square")
+            raise LabelRejected(
+                f"square: {list(square)} is off the {floor.columns}x{floor.rows} floor",
+                field="square",
+            )
         heading = _usable_heading(estimate, need="corners_world_m")
-        namings = square_namings((int(square[0]), int(square[1])), floor=floor, handedness=handedness)
+        namings = square_namings(
+            (int(square[0]), int(square[1])), floor=floor, handedness=handedness
+        )
         return _nearest_heading(namings, floor_clicks, heading), "square", len(namings)
 
     heading = _usable_heading(estimate, need="square or corners_world_m")
     if estimate is None or estimate.x_m is None or estimate.y_m is None:
-        raise LabelRejected("the frame's estimate has no position; give square or corners_world_m", field="estimate")
+        raise LabelRejected(
+            "the frame's estimate has no position; give square or corners_world_m", field="estimate"
+        )
     ex, ey = float(estimate.x_m), float(estimate.y_m)
     centre = estimate.square or floor.square_of(np.array([ex, ey]))
     squares = [
@@ -151,8 +188,13 @@ def resolve_identity(
         if floor.contains_square(centre[0] + di, centre[1] + dj)
     ]
     if not squares:
-        raise LabelRejected(f"the estimate's square {list(centre)} is off the floor; give square or corners_world_m", field="estimate")
-    best_direction = _nearest_heading(square_namings(squares[0], floor=floor, handedness=handedness), floor_clicks, heading)
+        raise LabelRejected(
+            f"the estimate's square {list(centre)} is off the floor; give square or corners_world_m",
+            field="estimate",
+        )
+    best_direction = _nearest_heading(
+        square_namings(squares[0], floor=floor, handedness=handedness), floor_clicks, heading
+    )
     direction = best_direction.corners_world_m[1] - best_direction.corners_world_m[0]
     candidates = []
     for sq in squares:
@@ -172,9 +214,12 @@ def resolve_identity(
     return chosen, "estimate", len(squares) * 4
 
 
-def _nearest_heading(namings: list[CornerIdentity], floor_clicks: FloorClicks, heading_deg: float) -> CornerIdentity:
+def _nearest_heading(
+    namings: list[CornerIdentity], floor_clicks: FloorClicks, heading_deg: float
+) -> CornerIdentity:
     differences = [
-        abs(float(wrap_deg(pose_from_identity(floor_clicks, n.corners_world_m)[2] - heading_deg))) for n in namings
+        abs(float(wrap_deg(pose_from_identity(floor_clicks, n.corners_world_m)[2] - heading_deg)))
+        for n in namings
     ]
     best = int(np.argmin(differences))
     if differences[best] > HEADING_TOLERANCE_DEG:

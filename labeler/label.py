@@ -85,8 +85,12 @@ def label_jacobian(
     for column in range(8):
         delta = np.zeros(8)
         delta[column] = step_px
-        plus = _label_values(clicks + delta.reshape(4, 2), rig=rig, floor=floor, corners_world_m=corners_world_m)
-        minus = _label_values(clicks - delta.reshape(4, 2), rig=rig, floor=floor, corners_world_m=corners_world_m)
+        plus = _label_values(
+            clicks + delta.reshape(4, 2), rig=rig, floor=floor, corners_world_m=corners_world_m
+        )
+        minus = _label_values(
+            clicks - delta.reshape(4, 2), rig=rig, floor=floor, corners_world_m=corners_world_m
+        )
         difference = plus - minus
         difference[2] = wrap_deg(difference[2])
         jacobian[:, column] = difference / (2 * step_px)

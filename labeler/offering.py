@@ -61,14 +61,25 @@ class FrameOffer:
             "frame": self.frame,
             "t": self.t,
             "reason": self.reason,
-            "disagreement_mm": None if self.disagreement_mm is None else round(self.disagreement_mm, 4),
+            "disagreement_mm": None
+            if self.disagreement_mm is None
+            else round(self.disagreement_mm, 4),
             "counts": self.counts.to_json(),
         }
 
 
-def disagreement_mm(a: Pose | LabelRecord, b: Pose | LabelRecord, *, mm_per_deg: float = MM_PER_DEG) -> float:
+def disagreement_mm(
+    a: Pose | LabelRecord, b: Pose | LabelRecord, *, mm_per_deg: float = MM_PER_DEG
+) -> float:
     """max(position difference in mm, |heading difference| in deg x mm_per_deg)."""
-    if a.x_m is None or b.x_m is None or a.y_m is None or b.y_m is None or a.theta_deg is None or b.theta_deg is None:
+    if (
+        a.x_m is None
+        or b.x_m is None
+        or a.y_m is None
+        or b.y_m is None
+        or a.theta_deg is None
+        or b.theta_deg is None
+    ):
         return 0.0
     distance = float(np.hypot(a.x_m - b.x_m, a.y_m - b.y_m)) * 1000.0
     return max(distance, abs(float(wrap_deg(a.theta_deg - b.theta_deg))) * mm_per_deg)
@@ -99,7 +110,9 @@ def spread_order(count: int, labeled_indices: Collection[int]) -> list[int]:
     remaining = np.ones(len(free), dtype=bool)
     for _ in range(len(free)):
         candidates = np.where(remaining, nearest, -1)
-        pick = int(np.argmax(candidates))  # argmax returns the first maximum: ties go to the earlier frame
+        pick = int(
+            np.argmax(candidates)
+        )  # argmax returns the first maximum: ties go to the earlier frame
         order.append(free[pick])
         remaining[pick] = False
         nearest = np.minimum(nearest, np.abs(positions - free[pick]))
@@ -127,7 +140,9 @@ def next_frame(
     skip_set = set(skip)
     frames = [frame for frame, _ in kept]
     times = dict(kept)
-    mine = {frame for frame, group in groups.items() if any(r.annotator == annotator for r in group)}
+    mine = {
+        frame for frame, group in groups.items() if any(r.annotator == annotator for r in group)
+    }
     labeled_indices = [index for index, frame in enumerate(frames) if frame in groups]
     eligible = [f for f in frames if f not in mine and f not in skip_set]
     counts = OfferCounts(

@@ -38,7 +38,11 @@ class Clicks:
     corners_world_m: np.ndarray
 
     def __post_init__(self) -> None:
-        for name, shape in (("crosshair_px", (2,)), ("corners_px", (3, 2)), ("corners_world_m", (3, 2))):
+        for name, shape in (
+            ("crosshair_px", (2,)),
+            ("corners_px", (3, 2)),
+            ("corners_world_m", (3, 2)),
+        ):
             value = np.asarray(getattr(self, name), dtype=np.float64)
             if value.shape != shape:
                 raise ValueError(f"Clicks.{name}: expected shape {shape}, got {value.shape}")
@@ -49,15 +53,21 @@ class Clicks:
         return {"crosshair_px": self.crosshair_px.tolist(), "corners_px": self.corners_px.tolist()}
 
 
-def project_world(points_world_m: np.ndarray, *, T_world_camera: np.ndarray, camera: CameraModel) -> np.ndarray:
+def project_world(
+    points_world_m: np.ndarray, *, T_world_camera: np.ndarray, camera: CameraModel
+) -> np.ndarray:
     """(N, 2) floor points (z = 0) in W -> (N, 2) raw pixels through the true camera pose."""
     points = np.asarray(points_world_m, dtype=np.float64).reshape(-1, 2)
     homogeneous = np.hstack([points, np.zeros((len(points), 1)), np.ones((len(points), 1))])
-    in_camera = (np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64)) @ homogeneous.T).T[:, :3]
+    in_camera = (np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64)) @ homogeneous.T).T[
+        :, :3
+    ]
     return camera.project(in_camera)
 
 
-def true_clicks(truth: FrameTruthLike, *, floor: FloorMap, p1_corner: int = 0, p2_along: str = "x") -> Clicks:
+def true_clicks(
+    truth: FrameTruthLike, *, floor: FloorMap, p1_corner: int = 0, p2_along: str = "x"
+) -> Clicks:
     """The exact clicks for a simulated frame.
 
     P1 is corner ``p1_corner`` (0..3, counter-clockwise from (i*s, j*s)) of the
@@ -75,8 +85,12 @@ def true_clicks(truth: FrameTruthLike, *, floor: FloorMap, p1_corner: int = 0, p
     along_y = [n for n in neighbours if abs(n[0] - c1[0]) < 1e-12]
     p2, p3 = (along_x[0], along_y[0]) if p2_along == "x" else (along_y[0], along_x[0])
     corners_world = np.vstack([c1, p2, p3])
-    corners_px = project_world(corners_world, T_world_camera=truth.T_world_camera, camera=truth.camera)
-    return Clicks(np.asarray(truth.crosshair_px, dtype=np.float64).reshape(2), corners_px, corners_world)
+    corners_px = project_world(
+        corners_world, T_world_camera=truth.T_world_camera, camera=truth.camera
+    )
+    return Clicks(
+        np.asarray(truth.crosshair_px, dtype=np.float64).reshape(2), corners_px, corners_world
+    )
 
 
 def noisy_clicks(clicks: Clicks, *, sigma_px: float, seed: int) -> Clicks:
@@ -109,5 +123,7 @@ def mount_truth(pose: Pose, *, rig: Rig) -> MountTruth:
     T_world_robot = np.eye(4)
     T_world_robot[:2, :2] = rotation_2d(pose.theta_deg)
     T_world_robot[:2, 3] = (pose.x_m, pose.y_m)
-    crosshair_px = rig.camera.project((np.linalg.inv(rig.mount.T_robot_camera()) @ [0.0, 0.0, 0.0, 1.0])[None, :3])[0]
+    crosshair_px = rig.camera.project(
+        (np.linalg.inv(rig.mount.T_robot_camera()) @ [0.0, 0.0, 0.0, 1.0])[None, :3]
+    )[0]
     return MountTruth(pose, crosshair_px, T_world_robot @ rig.mount.T_robot_camera(), rig.camera)

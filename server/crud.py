@@ -438,15 +438,25 @@ def get_frame_record(session: Session, *, run_id: int, frame: int) -> FrameRecor
 def list_frame_records(
     session: Session, *, run_id: int, limit: int = 1000, offset: int = 0
 ) -> tuple[list[FrameRecord], int]:
-    return _page_of_run(session, FrameRecord, FrameRecord.frame, run_id=run_id, limit=limit, offset=offset)
+    return _page_of_run(
+        session, FrameRecord, FrameRecord.frame, run_id=run_id, limit=limit, offset=offset
+    )
 
 
-def _page_of_run(session: Session, model, order_by, *, run_id: int, limit: int, offset: int) -> tuple[list, int]:
+def _page_of_run(
+    session: Session, model, order_by, *, run_id: int, limit: int, offset: int
+) -> tuple[list, int]:
     """One page of a run's rows of ``model`` in ``order_by`` order, and how many there are in all."""
     rows = session.exec(
-        select(model).where(model.run_id == run_id).order_by(col(order_by)).offset(offset).limit(limit)
+        select(model)
+        .where(model.run_id == run_id)
+        .order_by(col(order_by))
+        .offset(offset)
+        .limit(limit)
     ).all()
-    count = session.exec(select(func.count()).select_from(model).where(model.run_id == run_id)).one()
+    count = session.exec(
+        select(func.count()).select_from(model).where(model.run_id == run_id)
+    ).one()
     return list(rows), int(count)
 
 

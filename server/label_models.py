@@ -193,7 +193,13 @@ class Label(SQLModel, table=True):
 
     def to_record(self) -> LabelRecord:
         return LabelRecord(
-            frame=self.frame, annotator=self.annotator, x_m=self.x_m, y_m=self.y_m, theta_deg=self.theta_deg, t=self.t, label_id=self.id
+            frame=self.frame,
+            annotator=self.annotator,
+            x_m=self.x_m,
+            y_m=self.y_m,
+            theta_deg=self.theta_deg,
+            t=self.t,
+            label_id=self.id,
         )
 
 
@@ -227,14 +233,19 @@ def _row_values(body: LabelCreate, pose: LabelPose) -> dict:
 def active_label(session: Session, *, run_id: int, frame: int, annotator: str) -> Label | None:
     return session.exec(
         select(Label).where(
-            Label.run_id == run_id, Label.frame == frame, Label.annotator == annotator, Label.status == LabelStatus.ACTIVE
+            Label.run_id == run_id,
+            Label.frame == frame,
+            Label.annotator == annotator,
+            Label.status == LabelStatus.ACTIVE,
         )
     ).first()
 
 
 def _last_version(session: Session, *, run_id: int, frame: int, annotator: str) -> int:
     value = session.exec(
-        select(func.max(Label.version)).where(Label.run_id == run_id, Label.frame == frame, Label.annotator == annotator)
+        select(func.max(Label.version)).where(
+            Label.run_id == run_id, Label.frame == frame, Label.annotator == annotator
+        )
     ).one()
     return int(value or 0)
 
@@ -255,7 +266,11 @@ def save_label(
     if current is not None and expected_version != current.version:
         raise VersionConflict(
             f"{body.annotator!r} already has label version {current.version} on frame {frame.frame}"
-            + ("" if expected_version is None else f" (this page expected version {expected_version})")
+            + (
+                ""
+                if expected_version is None
+                else f" (this page expected version {expected_version})"
+            )
             + ": reload it, or send expected_version to replace it",
             current=current,
         )
@@ -271,7 +286,8 @@ def save_label(
         frame=frame.frame,
         t=frame.t,
         annotator=body.annotator,
-        version=_last_version(session, run_id=run_id, frame=frame.frame, annotator=body.annotator) + 1,
+        version=_last_version(session, run_id=run_id, frame=frame.frame, annotator=body.annotator)
+        + 1,
         created_at=now,
         supersedes_id=None if current is None else current.id,
         **_row_values(body, pose),
@@ -292,7 +308,9 @@ def save_label(
         session.rollback()
         raise VersionConflict(
             f"another request stored a label of {body.annotator!r} on frame {frame.frame} at the same time: reload",
-            current=active_label(session, run_id=run_id, frame=frame.frame, annotator=body.annotator),
+            current=active_label(
+                session, run_id=run_id, frame=frame.frame, annotator=body.annotator
+            ),
         ) from None
     session.refresh(label)
     return label
@@ -324,7 +342,11 @@ def list_labels(
         query = query.where(Label.frame == frame)
     if annotator is not None:
         query = query.where(Label.annotator == annotator)
-    return list(session.exec(query.order_by(col(Label.frame), col(Label.annotator), col(Label.version))).all())
+    return list(
+        session.exec(
+            query.order_by(col(Label.frame), col(Label.annotator), col(Label.version))
+        ).all()
+    )
 
 
 def label_records(session: Session, *, run_id: int) -> list[LabelRecord]:
@@ -335,7 +357,9 @@ def label_records(session: Session, *, run_id: int) -> list[LabelRecord]:
 def kept_frames(session: Session, *, run_id: int) -> list[tuple[int, float]]:
     """(frame, t) of every kept frame of the run, in frame order."""
     rows = session.exec(
-        select(FrameRecord.frame, FrameRecord.t).where(FrameRecord.run_id == run_id).order_by(col(FrameRecord.frame))
+        select(FrameRecord.frame, FrameRecord.t)
+        .where(FrameRecord.run_id == run_id)
+        .order_by(col(FrameRecord.frame))
     ).all()
     return [(int(f), float(t)) for f, t in rows]
 
@@ -343,7 +367,10 @@ def kept_frames(session: Session, *, run_id: int) -> list[tuple[int, float]]:
 def labeled_frames(session: Session, *, run_id: int) -> Sequence[int]:
     return list(
         session.exec(
-            select(Label.frame).where(Label.run_id == run_id, Label.status == LabelStatus.ACTIVE).distinct().order_by(col(Label.frame))
+            select(Label.frame)
+            .where(Label.run_id == run_id, Label.status == LabelStatus.ACTIVE)
+            .distinct()
+            .order_by(col(Label.frame))
         ).all()
     )
 
@@ -370,7 +397,11 @@ def labels_csv_lines(labels: Sequence[Label]) -> list[str]:
             elif name == "created_at":
                 values.append(value.isoformat())
             elif name == "annotator":
-                values.append('"' + str(value).replace('"', '""') + '"' if any(c in value for c in ',"\n') else value)
+                values.append(
+                    '"' + str(value).replace('"', '""') + '"'
+                    if any(c in value for c in ',"\n')
+                    else value
+                )
             else:
                 values.append(str(value))
         lines.append(",".join(values) + "\n")

@@ -398,9 +398,12 @@ def update_rig_camera(result: IntrinsicsResult, path: str | Path, *, force: bool
 # --------------------------------------------------------------------------- helpers
 def _better_previous(previous: dict, new: dict) -> str | None:
     """Why the stored calibration beats the new one, or None."""
+
     def number(section: dict, key: str) -> float | None:
         value = section.get(key)
-        return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+        return (
+            float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+        )
 
     old_rms, new_rms = number(previous, "rms_px"), number(new, "rms_px")
     if old_rms is not None and new_rms is not None and old_rms < new_rms:

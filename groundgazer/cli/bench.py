@@ -15,11 +15,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Render fixed-seed drives of the simulator presets (cached), localize every frame on one core, "
         "print each error table beside the paper's Table I, frames/s and the time per stage.",
     )
-    parser.add_argument("--presets", default="paper,hard", help="comma-separated presets (default: paper,hard)")
+    parser.add_argument(
+        "--presets", default="paper,hard", help="comma-separated presets (default: paper,hard)"
+    )
     parser.add_argument("--frames", type=int, default=200, help="frames per preset (default 200)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--cache", type=Path, help="where rendered drives are kept (default ~/.cache/groundgazer/bench)")
-    parser.add_argument("--json", type=Path, metavar="OUT.json", help="also write the results as JSON")
+    parser.add_argument(
+        "--cache",
+        type=Path,
+        help="where rendered drives are kept (default ~/.cache/groundgazer/bench)",
+    )
+    parser.add_argument(
+        "--json", type=Path, metavar="OUT.json", help="also write the results as JSON"
+    )
     parser.set_defaults(func=run)
 
 

@@ -10,7 +10,9 @@ SUBCOMMAND_MODULES = ("calibrate_intrinsics", "calibrate_topdown")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("calibrate", help="calibrate the camera (intrinsics) and its view of the floor (topdown)")
+    parser = subparsers.add_parser(
+        "calibrate", help="calibrate the camera (intrinsics) and its view of the floor (topdown)"
+    )
     children = parser.add_subparsers(dest="calibrate_command", metavar="WHAT")
     register_commands(children, SUBCOMMAND_MODULES)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])

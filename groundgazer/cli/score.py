@@ -17,12 +17,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Print bias, MAE, 95th/99th percentile and max of the errors (x, y in mm, theta in degrees), "
         "coverage and wrong-square frames; optionally write the error and CDF figures.",
     )
-    parser.add_argument("--truth", required=True, help="ground truth CSV (frame,t,x_m,y_m,theta_deg,...)")
-    parser.add_argument("--estimate", required=True, help="estimated poses CSV from 'groundgazer localize'")
-    parser.add_argument("--plot", metavar="OUT.png", help="write errors over time to OUT.png and CDFs to OUT-cdf.png")
-    parser.add_argument("--floor", help="floor.yaml, to derive squares for rows without square columns")
-    parser.add_argument("--json", action="store_true", help="print the table as JSON instead of text")
-    parser.add_argument("--no-paper", action="store_true", help="do not print the paper's Table I beside the rows")
+    parser.add_argument(
+        "--truth", required=True, help="ground truth CSV (frame,t,x_m,y_m,theta_deg,...)"
+    )
+    parser.add_argument(
+        "--estimate", required=True, help="estimated poses CSV from 'groundgazer localize'"
+    )
+    parser.add_argument(
+        "--plot",
+        metavar="OUT.png",
+        help="write errors over time to OUT.png and CDFs to OUT-cdf.png",
+    )
+    parser.add_argument(
+        "--floor", help="floor.yaml, to derive squares for rows without square columns"
+    )
+    parser.add_argument(
+        "--json", action="store_true", help="print the table as JSON instead of text"
+    )
+    parser.add_argument(
+        "--no-paper", action="store_true", help="do not print the paper's Table I beside the rows"
+    )
     parser.set_defaults(func=run)
 
 

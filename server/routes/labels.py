@@ -57,7 +57,9 @@ log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/api", tags=["labels"])
 
-CLICK_SIGMA_PX = 1.0  # the click noise the reported uncertainty assumes (the paper: "pixel accuracy")
+CLICK_SIGMA_PX = (
+    1.0  # the click noise the reported uncertainty assumes (the paper: "pixel accuracy")
+)
 
 
 # --- helpers ----------------------------------------------------------------------------------------
@@ -66,7 +68,10 @@ CLICK_SIGMA_PX = 1.0  # the click noise the reported uncertainty assumes (the pa
 def rig_and_floor_or_409(manager, run_id: int) -> tuple[Rig, FloorMap]:
     loaded = manager.rig_and_floor(run_id)
     if loaded is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"run {run_id} has no rig.yaml / floor.yaml in its folder")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"run {run_id} has no rig.yaml / floor.yaml in its folder",
+        )
     return loaded
 
 
@@ -92,22 +97,35 @@ def parse_if_match(value: str | None) -> int | None:
         return None
     text = value.strip().removeprefix("W/").strip('"')
     if not text.isdigit():
-        raise HTTPException(status.HTTP_400_BAD_REQUEST, detail=f"If-Match: expected a label version like \"3\", got {value!r}")
+        raise HTTPException(
+            status.HTTP_400_BAD_REQUEST,
+            detail=f'If-Match: expected a label version like "3", got {value!r}',
+        )
     return int(text)
 
 
 def rejected(exc: LabelRejected) -> JSONResponse:
-    return JSONResponse(status_code=status.HTTP_422_UNPROCESSABLE_CONTENT, content={"detail": str(exc), "field": exc.field})
+    return JSONResponse(
+        status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
+        content={"detail": str(exc), "field": exc.field},
+    )
 
 
 def conflict(exc: VersionConflict) -> JSONResponse:
     current = None if exc.current is None else exc.current.to_public().model_dump(mode="json")
-    return JSONResponse(status_code=status.HTTP_409_CONFLICT, content={"detail": str(exc), "current": current})
+    return JSONResponse(
+        status_code=status.HTTP_409_CONFLICT, content={"detail": str(exc), "current": current}
+    )
 
 
 def difference(estimate: Pose | None, label: Label) -> dict | None:
     """Estimate minus label (the error the score will count), mm and degrees."""
-    if estimate is None or estimate.x_m is None or estimate.y_m is None or estimate.theta_deg is None:
+    if (
+        estimate is None
+        or estimate.x_m is None
+        or estimate.y_m is None
+        or estimate.theta_deg is None
+    ):
         return None
     dx, dy = (estimate.x_m - label.x_m) * 1000.0, (estimate.y_m - label.y_m) * 1000.0
     return {
@@ -137,13 +155,26 @@ def _compute(body: LabelCreate, *, rig: Rig, floor: FloorMap, estimate: Pose | N
         square=body.square,
         corners_world_m=body.corners_world_m,
     )
-    jacobian = label_jacobian(body.crosshair_px, body.corners_px, rig=rig, floor=floor, corners_world_m=pose.corners_world_m)
+    jacobian = label_jacobian(
+        body.crosshair_px,
+        body.corners_px,
+        rig=rig,
+        floor=floor,
+        corners_world_m=pose.corners_world_m,
+    )
     sx, sy, st = click_uncertainty(jacobian, sigma_px=CLICK_SIGMA_PX)
-    uncertainty = {"sigma_px": CLICK_SIGMA_PX, "x_mm": round(sx, 4), "y_mm": round(sy, 4), "theta_deg": round(st, 4)}
+    uncertainty = {
+        "sigma_px": CLICK_SIGMA_PX,
+        "x_mm": round(sx, 4),
+        "y_mm": round(sy, 4),
+        "theta_deg": round(st, 4),
+    }
     return pose, uncertainty
 
 
-def _label_response(label: Label, pose, uncertainty: dict, estimate: Pose | None, *, created: bool) -> JSONResponse:
+def _label_response(
+    label: Label, pose, uncertainty: dict, estimate: Pose | None, *, created: bool
+) -> JSONResponse:
     content = {
         "label": label.to_public().model_dump(mode="json"),
         "pose": pose.to_json(),
@@ -158,11 +189,32 @@ def _label_response(label: Label, pose, uncertainty: dict, estimate: Pose | None
     )
 
 
-def _store(session: Session, manager, *, run_id: int, record: FrameRecord, body: LabelCreate, expected: int | None, created: bool):
+def _store(
+    session: Session,
+    manager,
+    *,
+    run_id: int,
+    record: FrameRecord,
+    body: LabelCreate,
+    expected: int | None,
+    created: bool,
+):
     if not body.annotator:
-        return JSONResponse(status_code=422, content={"detail": "annotator: give your name (it is remembered in this browser)", "field": "annotator"})
+        return JSONResponse(
+            status_code=422,
+            content={
+                "detail": "annotator: give your name (it is remembered in this browser)",
+                "field": "annotator",
+            },
+        )
     if body.view not in VIEW_NAMES:
-        return JSONResponse(status_code=422, content={"detail": f"view: expected one of {', '.join(VIEW_NAMES)}, got {body.view!r}", "field": "view"})
+        return JSONResponse(
+            status_code=422,
+            content={
+                "detail": f"view: expected one of {', '.join(VIEW_NAMES)}, got {body.view!r}",
+                "field": "view",
+            },
+        )
     rig, floor = rig_and_floor_or_409(manager, run_id)
     estimate = estimate_of(session, run_id, record.frame)
     try:
@@ -170,10 +222,19 @@ def _store(session: Session, manager, *, run_id: int, record: FrameRecord, body:
     except LabelRejected as exc:
         return rejected(exc)
     try:
-        label = save_label(session, run_id=run_id, frame=record, body=body, pose=pose, expected_version=expected)
+        label = save_label(
+            session, run_id=run_id, frame=record, body=body, pose=pose, expected_version=expected
+        )
     except VersionConflict as exc:
         return conflict(exc)
-    log.info("run %s frame %s: label %s by %s (v%s)", run_id, record.frame, label.id, label.annotator, label.version)
+    log.info(
+        "run %s frame %s: label %s by %s (v%s)",
+        run_id,
+        record.frame,
+        label.id,
+        label.annotator,
+        label.version,
+    )
     return _label_response(label, pose, uncertainty, estimate, created=created)
 
 
@@ -192,8 +253,12 @@ def create_label(
     """Label one kept frame: clicks in raw pixels -> the label pose (201), or the reason it cannot be (422)."""
     get_run_or_404(session, run_id)
     record = kept_frame_or_404(session, run_id, frame)
-    expected = body.expected_version if body.expected_version is not None else parse_if_match(if_match)
-    return _store(session, manager, run_id=run_id, record=record, body=body, expected=expected, created=True)
+    expected = (
+        body.expected_version if body.expected_version is not None else parse_if_match(if_match)
+    )
+    return _store(
+        session, manager, run_id=run_id, record=record, body=body, expected=expected, created=True
+    )
 
 
 def get_label_or_404(session: Session, label_id: int) -> Label:
@@ -206,10 +271,13 @@ def get_label_or_404(session: Session, label_id: int) -> Label:
 def require_active(label: Label) -> None:
     if label.status == LabelStatus.SUPERSEDED:
         raise HTTPException(
-            status.HTTP_409_CONFLICT, detail=f"label {label.id} was replaced by label {label.superseded_by_id}: reload"
+            status.HTTP_409_CONFLICT,
+            detail=f"label {label.id} was replaced by label {label.superseded_by_id}: reload",
         )
     if label.status == LabelStatus.DELETED:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"label {label.id} was deleted: reload")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT, detail=f"label {label.id} was deleted: reload"
+        )
 
 
 @router.get("/labels/{label_id}", response_model=LabelPublic)
@@ -221,7 +289,9 @@ def read_label(label_id: int, session: SessionDep):
 def label_history(label_id: int, session: SessionDep):
     """Every version of this label's annotator on its frame, oldest first (superseded and deleted too)."""
     label = get_label_or_404(session, label_id)
-    rows = list_labels(session, run_id=label.run_id, frame=label.frame, annotator=label.annotator, history=True)
+    rows = list_labels(
+        session, run_id=label.run_id, frame=label.frame, annotator=label.annotator, history=True
+    )
     return LabelsPublic(data=[r.to_public() for r in rows], count=len(rows))
 
 
@@ -236,24 +306,45 @@ def edit_label(
     """Replace an active label with new clicks: a new row supersedes it (200); a stale id or version is a 409."""
     label = get_label_or_404(session, label_id)
     require_active(label)
-    expected = body.expected_version if body.expected_version is not None else parse_if_match(if_match)
+    expected = (
+        body.expected_version if body.expected_version is not None else parse_if_match(if_match)
+    )
     if expected is not None and expected != label.version:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"label {label.id} is version {label.version}, not {expected}: reload")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"label {label.id} is version {label.version}, not {expected}: reload",
+        )
     if body.annotator and body.annotator != label.annotator:
-        raise HTTPException(status.HTTP_403_FORBIDDEN, detail=f"label {label.id} is {label.annotator!r}'s: submit your own label instead")
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            detail=f"label {label.id} is {label.annotator!r}'s: submit your own label instead",
+        )
     body = body.model_copy(update={"annotator": label.annotator})
     record = kept_frame_or_404(session, label.run_id, label.frame)
-    return _store(session, manager, run_id=label.run_id, record=record, body=body, expected=label.version, created=False)
+    return _store(
+        session,
+        manager,
+        run_id=label.run_id,
+        record=record,
+        body=body,
+        expected=label.version,
+        created=False,
+    )
 
 
 @router.delete("/labels/{label_id}", response_model=LabelPublic, dependencies=[RequireToken])
-def remove_label(label_id: int, session: SessionDep, if_match: Annotated[str | None, Header()] = None):
+def remove_label(
+    label_id: int, session: SessionDep, if_match: Annotated[str | None, Header()] = None
+):
     """Mark a label deleted (it stays in the history); a stale version is a 409."""
     label = get_label_or_404(session, label_id)
     require_active(label)
     expected = parse_if_match(if_match)
     if expected is not None and expected != label.version:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"label {label.id} is version {label.version}, not {expected}: reload")
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"label {label.id} is version {label.version}, not {expected}: reload",
+        )
     return delete_label(session, label=label).to_public()
 
 
@@ -289,10 +380,15 @@ def run_labels_csv(run_id: int, session: SessionDep, history: bool = False):
 
 
 @router.get("/runs/{run_id}/agreement")
-def run_agreement(run_id: int, session: SessionDep, worst: Annotated[int, Query(ge=0, le=10000)] = 50):
+def run_agreement(
+    run_id: int, session: SessionDep, worst: Annotated[int, Query(ge=0, le=10000)] = 50
+):
     """Agreement between annotators: pairwise differences (mean, 95th, max) and the frames that differ most."""
     get_run_or_404(session, run_id)
-    return {"run_id": run_id, **agreement(label_records(session, run_id=run_id)).to_json(worst=worst)}
+    return {
+        "run_id": run_id,
+        **agreement(label_records(session, run_id=run_id)).to_json(worst=worst),
+    }
 
 
 # --- labeling session ---------------------------------------------------------------------------------
@@ -302,7 +398,10 @@ def _parse_skip(skip: str) -> set[int]:
     try:
         return {int(part) for part in skip.split(",") if part.strip()}
     except ValueError:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=f"skip: expected frame numbers separated by commas, got {skip!r}") from None
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            detail=f"skip: expected frame numbers separated by commas, got {skip!r}",
+        ) from None
 
 
 @router.get("/runs/{run_id}/labeling/next")
@@ -319,8 +418,18 @@ def labeling_next(
     records = label_records(session, run_id=run_id)
     labeled = sorted({r.frame for r in records})
     estimates = {f: p for f in labeled if (p := estimate_of(session, run_id, f)) is not None}
-    offer = next_frame(kept_frames(session, run_id=run_id), records, annotator=annotator.strip(), skip=_parse_skip(skip), estimates=estimates)
-    return {"run_id": run_id, **offer.to_json(), **_frame_info(session, manager, run_id, offer.frame)}
+    offer = next_frame(
+        kept_frames(session, run_id=run_id),
+        records,
+        annotator=annotator.strip(),
+        skip=_parse_skip(skip),
+        estimates=estimates,
+    )
+    return {
+        "run_id": run_id,
+        **offer.to_json(),
+        **_frame_info(session, manager, run_id, offer.frame),
+    }
 
 
 @router.get("/runs/{run_id}/labeling/frames/{frame}")
@@ -328,7 +437,12 @@ def labeling_frame(run_id: int, frame: int, session: SessionDep, manager: Manage
     """One kept frame for the labeler: time, image URL, views and sizes, its active labels."""
     get_run_or_404(session, run_id)
     record = kept_frame_or_404(session, run_id, frame)
-    return {"run_id": run_id, "frame": frame, "t": record.t, **_frame_info(session, manager, run_id, frame)}
+    return {
+        "run_id": run_id,
+        "frame": frame,
+        "t": record.t,
+        **_frame_info(session, manager, run_id, frame),
+    }
 
 
 def _frame_info(session: Session, manager, run_id: int, frame: int | None) -> dict:
@@ -339,7 +453,10 @@ def _frame_info(session: Session, manager, run_id: int, frame: int | None) -> di
         "image_url": f"/api/runs/{run_id}/frames/{frame}.jpg",
         "views": {} if loaded is None else view_sizes(loaded[0]),
         "square_size_m": None if loaded is None else loaded[1].square_size_m,
-        "labels": [r.to_public().model_dump(mode="json") for r in list_labels(session, run_id=run_id, frame=frame)],
+        "labels": [
+            r.to_public().model_dump(mode="json")
+            for r in list_labels(session, run_id=run_id, frame=frame)
+        ],
     }
 
 
@@ -347,13 +464,20 @@ def _frame_info(session: Session, manager, run_id: int, frame: int | None) -> di
 
 
 class PointsIn(SQLModel):
-    points: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(max_length=10000)]
+    points: Annotated[
+        list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(max_length=10000)
+    ]
 
 
-def _convert(run_id: int, view: str, body: PointsIn, session: Session, manager, *, to_raw: bool) -> dict:
+def _convert(
+    run_id: int, view: str, body: PointsIn, session: Session, manager, *, to_raw: bool
+) -> dict:
     get_run_or_404(session, run_id)
     if view not in VIEW_NAMES:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"view {view!r}: expected one of {', '.join(VIEW_NAMES)}")
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND,
+            detail=f"view {view!r}: expected one of {', '.join(VIEW_NAMES)}",
+        )
     rig, _ = rig_and_floor_or_409(manager, run_id)
     try:
         view_map = ViewMap(view, rig)
@@ -361,7 +485,12 @@ def _convert(run_id: int, view: str, body: PointsIn, session: Session, manager, 
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
     points = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
     mapped = view_map.to_raw(points) if to_raw else view_map.from_raw(points)
-    return {"view": view, "points": [[float(u), float(v)] if np.all(np.isfinite([u, v])) else None for u, v in mapped]}
+    return {
+        "view": view,
+        "points": [
+            [float(u), float(v)] if np.all(np.isfinite([u, v])) else None for u, v in mapped
+        ],
+    }
 
 
 @router.post("/runs/{run_id}/views/{view}/to-raw", dependencies=[RequireToken])

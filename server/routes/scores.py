@@ -56,7 +56,9 @@ def score_run(session: Session, manager, run_id: int) -> RunScore:
     estimates: list[Pose] = []
     for start in range(0, len(frames), 500):  # SQLite's bound-parameter limit
         chunk = frames[start : start + 500]
-        rows = session.exec(select(PoseRow).where(PoseRow.run_id == run_id, col(PoseRow.frame).in_(chunk))).all()
+        rows = session.exec(
+            select(PoseRow).where(PoseRow.run_id == run_id, col(PoseRow.frame).in_(chunk))
+        ).all()
         estimates.extend(crud.pose_from_row(row) for row in rows)
     return RunScore(compute_errors(truth, estimates, floor=floor), len(records), records)
 
@@ -99,7 +101,10 @@ def run_score(run_id: int, session: SessionDep, manager: ManagerDep):
         "n_labels": score.n_labels,
         "n_labeled_frames": int(len(score.errors.frame)),
         "table": table_from_errors(score.errors).to_json(),
-        "paper": {name: dict(zip(STAT_NAMES, values, strict=True)) for name, values in PAPER_TABLE_I.items()},
+        "paper": {
+            name: dict(zip(STAT_NAMES, values, strict=True))
+            for name, values in PAPER_TABLE_I.items()
+        },
         "agreement": agreement(score.records).to_json(worst=WORST_COUNT),
         "worst": worst,
         "frames": _frames_json(score.errors),
@@ -117,8 +122,13 @@ def _figure(session: Session, manager, run_id: int, draw) -> Response:
     get_run_or_404(session, run_id)
     score = score_run(session, manager, run_id)
     if not np.any(score.errors.has_pose):
-        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"run {run_id} has no labelled frame with an estimate yet")
-    return Response(content=draw(score.errors), media_type="image/png", headers={"Cache-Control": "no-store"})
+        raise HTTPException(
+            status.HTTP_404_NOT_FOUND,
+            detail=f"run {run_id} has no labelled frame with an estimate yet",
+        )
+    return Response(
+        content=draw(score.errors), media_type="image/png", headers={"Cache-Control": "no-store"}
+    )
 
 
 @router.get("/runs/{run_id}/score/cdf.png")

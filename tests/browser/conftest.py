@@ -46,7 +46,9 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 SCREENSHOTS = PROJECT_ROOT / "artifacts" / "screenshots"
 
 
-@pytest.fixture(scope="package")  # package: Playwright's sync loop ends with tests/browser, so later asyncio.run() works
+@pytest.fixture(
+    scope="package"
+)  # package: Playwright's sync loop ends with tests/browser, so later asyncio.run() works
 def browser():
     """Headless Debian chromium (Playwright); skips loudly where it is missing, fails in CI."""
     if not CHROMIUM.is_file():

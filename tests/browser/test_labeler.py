@@ -40,18 +40,36 @@ def seed_sim_run(server) -> tuple[int, Simulator]:
     sim = Simulator(preset("paper"), seed=5, frames=max(KEPT) + 1)
     settings = server.settings
     with Session(server.engine) as session:
-        run = crud.create_run(session, source="sim", name="labeler session", status=RunStatus.FINISHED)
+        run = crud.create_run(
+            session, source="sim", name="labeler session", status=RunStatus.FINISHED
+        )
         run_id = int(run.id)
         run_dir = settings.run_dir(run_id)
         (run_dir / "frames").mkdir(parents=True)
         save_rig(sim.rig, run_dir / "rig.yaml")
         save_floor(sim.floor, run_dir / "floor.yaml")
-        crud.update_run(session, run_id=run_id, rig_path=f"runs/{run_id}/rig.yaml", floor_path=f"runs/{run_id}/floor.yaml")
+        crud.update_run(
+            session,
+            run_id=run_id,
+            rig_path=f"runs/{run_id}/rig.yaml",
+            floor_path=f"runs/{run_id}/floor.yaml",
+        )
         dx, dy, dtheta = ESTIMATE_ERROR
         poses = []
         for k in range(len(sim)):
             p = sim.truth(k)
-            poses.append(Pose(k, p.t, p.x_m + dx, p.y_m + dy, p.theta_deg + dtheta, PoseStatus.MEASURED, True, p.square))
+            poses.append(
+                Pose(
+                    k,
+                    p.t,
+                    p.x_m + dx,
+                    p.y_m + dy,
+                    p.theta_deg + dtheta,
+                    PoseStatus.MEASURED,
+                    True,
+                    p.square,
+                )
+            )
         crud.insert_poses(session, run_id=run_id, poses=poses)
         records = []
         for k in KEPT:
@@ -59,11 +77,31 @@ def seed_sim_run(server) -> tuple[int, Simulator]:
             ok, jpeg = cv2.imencode(".jpg", sim.render(k), [cv2.IMWRITE_JPEG_QUALITY, 92])
             assert ok
             (settings.data_dir / relative).write_bytes(jpeg.tobytes())
-            records.append(FrameRecord(run_id=run_id, frame=k, t=k / sim.fps, width=sim.camera.width, height=sim.camera.height, path=str(relative), reason="every_n"))
+            records.append(
+                FrameRecord(
+                    run_id=run_id,
+                    frame=k,
+                    t=k / sim.fps,
+                    width=sim.camera.width,
+                    height=sim.camera.height,
+                    path=str(relative),
+                    reason="every_n",
+                )
+            )
         crud.add_frame_records(session, records=records)
-        crud.update_run(session, run_id=run_id, frames=len(sim), poses=len(sim), kept_frames=len(KEPT))
-    for view in ("undistorted", "topdown"):  # the server builds each view's remap tables once per run: not now
-        assert server.api("GET", f"/api/runs/{run_id}/frames/{KEPT[0]}.jpg", params={"view": view}).status_code == 200
+        crud.update_run(
+            session, run_id=run_id, frames=len(sim), poses=len(sim), kept_frames=len(KEPT)
+        )
+    for view in (
+        "undistorted",
+        "topdown",
+    ):  # the server builds each view's remap tables once per run: not now
+        assert (
+            server.api(
+                "GET", f"/api/runs/{run_id}/frames/{KEPT[0]}.jpg", params={"view": view}
+            ).status_code
+            == 200
+        )
     return run_id, sim
 
 
@@ -72,7 +110,10 @@ def screen_of(page, point_view: np.ndarray) -> tuple[float, float]:
     transform = page.evaluate("window.labeler.transform()")
     box = page.locator("#canvas").bounding_box()
     u, v = point_view
-    return (box["x"] + transform["tx"] + (u + 0.5) * transform["scale"], box["y"] + transform["ty"] + (v + 0.5) * transform["scale"])
+    return (
+        box["x"] + transform["tx"] + (u + 0.5) * transform["scale"],
+        box["y"] + transform["ty"] + (v + 0.5) * transform["scale"],
+    )
 
 
 def zoom_and_click(page, point_view: np.ndarray, *, min_scale: float = 32.0) -> float:
@@ -85,7 +126,9 @@ def zoom_and_click(page, point_view: np.ndarray, *, min_scale: float = 32.0) -> 
             break
         page.mouse.wheel(0, -500)
         page.wait_for_timeout(30)
-        x, y = screen_of(page, point_view)  # the wheel zooms about the cursor: the point stays under it
+        x, y = screen_of(
+            page, point_view
+        )  # the wheel zooms about the cursor: the point stays under it
         page.mouse.move(x, y)
     scale = page.evaluate("window.labeler.transform().scale")
     page.mouse.click(*screen_of(page, point_view))
@@ -95,7 +138,12 @@ def zoom_and_click(page, point_view: np.ndarray, *, min_scale: float = 32.0) -> 
 def label_frame(page, clicks: Clicks, view: ViewMap | None, screenshots: Path, name: str) -> None:
     points = np.vstack([clicks.crosshair_px[None], clicks.corners_px])
     shown = points if view is None else view.from_raw(points)
-    prompts = ["crosshair centre (P5)", "a corner of its square (P1)", "along the x-direction line (P2)", "along the other edge (P3)"]
+    prompts = [
+        "crosshair centre (P5)",
+        "a corner of its square (P1)",
+        "along the x-direction line (P2)",
+        "along the other edge (P3)",
+    ]
     for index, point in enumerate(shown):
         assert prompts[index] in page.locator("#prompt").inner_text()
         scale = zoom_and_click(page, point)
@@ -131,10 +179,14 @@ def test_a_labelling_session_end_to_end(make_live_server, page, screenshots):
         page.keyboard.press("ArrowRight")  # 0.1 px per press at this zoom
     page.wait_for_function("!window.labeler.busy()")
     after = page.evaluate("window.labeler.rawPoints()[0]")
-    assert after[0] - before[0] == pytest.approx(0.3, abs=1e-6) and after[1] == pytest.approx(before[1])
+    assert after[0] - before[0] == pytest.approx(0.3, abs=1e-6) and after[1] == pytest.approx(
+        before[1]
+    )
     page.screenshot(path=str(screenshots / "labeler-placed.png"))
     page.keyboard.press("Enter")
-    page.wait_for_function(f"window.labeler.transform().frame !== null && window.labeler.transform().frame !== {first}")
+    page.wait_for_function(
+        f"window.labeler.transform().frame !== null && window.labeler.transform().frame !== {first}"
+    )
     assert page.locator("#result-card").is_visible()
     assert not page.locator("#reveal").is_visible()  # blind: the estimate stays hidden
     labels = server.api("GET", f"/api/runs/{run_id}/labels").json()["data"]
@@ -168,7 +220,9 @@ def test_a_labelling_session_end_to_end(make_live_server, page, screenshots):
     labels = server.api("GET", f"/api/runs/{run_id}/labels").json()["data"]
     stored = next(label for label in labels if label["frame"] == second)
     assert stored["view"] == "topdown"
-    assert np.allclose(stored["crosshair_px"], clicks.crosshair_px, atol=0.15)  # raw pixels, not top-down ones
+    assert np.allclose(
+        stored["crosshair_px"], clicks.crosshair_px, atol=0.15
+    )  # raw pixels, not top-down ones
     truth = sim.truth(second)
     assert abs(stored["x_m"] - truth.x_m) < 1.0e-3 and abs(stored["y_m"] - truth.y_m) < 1.0e-3
 
@@ -177,7 +231,9 @@ def test_a_labelling_session_end_to_end(make_live_server, page, screenshots):
     score_page.click("#refresh-btn")
     score_page.wait_for_function("document.getElementById('stat-frames').textContent === '2'")
     assert score_page.locator("#score-body tr[data-axis='x'] td").nth(2).inner_text() != mae_before
-    score_page.wait_for_function("document.querySelectorAll('#figures img').length === 2 && [...document.querySelectorAll('#figures img')].every(i => i.complete && i.naturalWidth > 0)")
+    score_page.wait_for_function(
+        "document.querySelectorAll('#figures img').length === 2 && [...document.querySelectorAll('#figures img')].every(i => i.complete && i.naturalWidth > 0)"
+    )
     score_page.screenshot(path=str(screenshots / "score-two-labels.png"), full_page=True)
 
     # --- frame 3: a wrong corner is refused with the reason; undo and redo; skipping ends the session
@@ -218,5 +274,7 @@ def test_a_labelling_session_end_to_end(make_live_server, page, screenshots):
     submits = ", ".join(f"{t:.0f}" for t in timings["submitMs"])
     print(f"\nlabeler: next frame shown after [{shown}] ms; submit [{submits}] ms")
     # the browser logs every 4xx response; the refused submit above is the only one expected
-    errors = [e for e in page.gg_errors if not ("status of 422" in e and f"/frames/{third}/labels" in e)]
+    errors = [
+        e for e in page.gg_errors if not ("status of 422" in e and f"/frames/{third}/labels" in e)
+    ]
     assert not errors, errors

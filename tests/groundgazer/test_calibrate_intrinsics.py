@@ -356,7 +356,9 @@ def test_existing_better_rig_is_not_overwritten(tmp_path, pinhole_result):
     assert updated.extra["intrinsics"]["board"] == "9x6"
 
 
-def test_a_lower_rms_from_fewer_images_does_not_replace_a_broader_calibration(tmp_path, pinhole_result):
+def test_a_lower_rms_from_fewer_images_does_not_replace_a_broader_calibration(
+    tmp_path, pinhole_result
+):
     # A 4-photo calibration fits tighter (lower RMS) than a 14-photo one; it is not better for that.
     rig_path = tmp_path / "rig.yaml"
     update_rig_camera(pinhole_result, rig_path)

@@ -49,11 +49,20 @@ def test_default_floor_puts_markers_on_white_squares():
         (lambda d: d.update(columns="many"), "columns: expected an integer"),
         (lambda d: d.update(square_size_m=-1), "square_size_m: expected a positive number"),
         (lambda d: d.update(even_color="red"), "even_color: expected one of blue, white"),
-        (lambda d: d["markers"][0].update(square=[30, 5]), "markers[0].square: [30, 5] is off the 24x18 grid"),
+        (
+            lambda d: d["markers"][0].update(square=[30, 5]),
+            "markers[0].square: [30, 5] is off the 24x18 grid",
+        ),
         (lambda d: d["markers"][0].update(kind="barcode"), "markers[0].kind"),
         (lambda d: d["markers"].append(dict(d["markers"][0], payload="GG:x")), "markers overlap"),
-        (lambda d: d["markers"].append(dict(d["markers"][0], square=[4, 5])), "also used by markers[0]"),
-        (lambda d: d["markers"][0].update(square="3,5"), "markers[0]: square: expected [column, row]"),
+        (
+            lambda d: d["markers"].append(dict(d["markers"][0], square=[4, 5])),
+            "also used by markers[0]",
+        ),
+        (
+            lambda d: d["markers"][0].update(square="3,5"),
+            "markers[0]: square: expected [column, row]",
+        ),
     ],
 )
 def test_bad_floor_is_one_line_naming_file_and_field(tmp_path, change, message):

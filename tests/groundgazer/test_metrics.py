@@ -8,8 +8,17 @@ from groundgazer.metrics import compute_errors, error_table
 from groundgazer.poses import Pose, PoseStatus, read_poses_csv, write_poses_csv
 
 
-def pose(frame: int, x: float | None, y: float | None, theta: float | None, square=None, status=PoseStatus.MEASURED) -> Pose:
-    return Pose(frame, frame * 0.12, x, y, theta, status if x is not None else PoseStatus.LOST, True, square)
+def pose(
+    frame: int,
+    x: float | None,
+    y: float | None,
+    theta: float | None,
+    square=None,
+    status=PoseStatus.MEASURED,
+) -> Pose:
+    return Pose(
+        frame, frame * 0.12, x, y, theta, status if x is not None else PoseStatus.LOST, True, square
+    )
 
 
 def test_table_matches_hand_computed_statistics():
@@ -63,8 +72,17 @@ def test_score_command_prints_table_and_writes_plots(tmp_path, capsys):
     write_poses_csv(tmp_path / "truth.csv", truth)
     write_poses_csv(tmp_path / "est.csv", estimate)
     assert read_poses_csv(tmp_path / "est.csv")[3].square == (0, 1)
-    code = main(["score", "--truth", str(tmp_path / "truth.csv"), "--estimate", str(tmp_path / "est.csv"),
-                 "--plot", str(tmp_path / "fig.png")])
+    code = main(
+        [
+            "score",
+            "--truth",
+            str(tmp_path / "truth.csv"),
+            "--estimate",
+            str(tmp_path / "est.csv"),
+            "--plot",
+            str(tmp_path / "fig.png"),
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0
     assert "0.30" in out  # x MAE 0.3 mm
@@ -84,13 +102,17 @@ def test_score_command_prints_table_and_writes_plots(tmp_path, capsys):
 def test_score_command_rejects_malformed_files_in_one_line(tmp_path, capsys, content, reason):
     (tmp_path / "bad.csv").write_text(content)
     write_poses_csv(tmp_path / "ok.csv", [pose(0, 0.0, 0.0, 0.0)])
-    code = main(["score", "--truth", str(tmp_path / "ok.csv"), "--estimate", str(tmp_path / "bad.csv")])
+    code = main(
+        ["score", "--truth", str(tmp_path / "ok.csv"), "--estimate", str(tmp_path / "bad.csv")]
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert reason in err and len(err.strip().splitlines()) == 1
 
 
 def test_score_command_missing_file(tmp_path, capsys):
-    code = main(["score", "--truth", str(tmp_path / "nope.csv"), "--estimate", str(tmp_path / "nope.csv")])
+    code = main(
+        ["score", "--truth", str(tmp_path / "nope.csv"), "--estimate", str(tmp_path / "nope.csv")]
+    )
     assert code == 2
     assert "file not found" in capsys.readouterr().err

@@ -9,7 +9,14 @@ from labeler import LabelRecord, agreement, consensus_poses
 
 
 def rec(frame: int, who: str, x_mm: float, y_mm: float, theta: float) -> LabelRecord:
-    return LabelRecord(frame=frame, annotator=who, x_m=x_mm / 1000, y_m=y_mm / 1000, theta_deg=theta, t=frame * 0.12)
+    return LabelRecord(
+        frame=frame,
+        annotator=who,
+        x_m=x_mm / 1000,
+        y_m=y_mm / 1000,
+        theta_deg=theta,
+        t=frame * 0.12,
+    )
 
 
 def test_pairwise_differences_are_the_labels_own_uncertainty():
@@ -35,7 +42,11 @@ def test_pairwise_differences_are_the_labels_own_uncertainty():
 
 
 def test_headings_across_180_degrees_agree_closely_and_average_without_flipping():
-    records = [rec(5, "ana", 1000, 1000, 179.8), rec(5, "ben", 1000, 1000, -179.8), rec(5, "cleo", 1000, 1000, 180.0)]
+    records = [
+        rec(5, "ana", 1000, 1000, 179.8),
+        rec(5, "ben", 1000, 1000, -179.8),
+        rec(5, "cleo", 1000, 1000, 180.0),
+    ]
     result = agreement(records)
     assert result.frames[0].spread_theta_deg == pytest.approx(0.4)
     assert result.theta_deg.max == pytest.approx(0.4)
@@ -44,7 +55,11 @@ def test_headings_across_180_degrees_agree_closely_and_average_without_flipping(
 
 
 def test_consensus_is_one_truth_pose_per_frame_at_the_annotators_mean():
-    records = [rec(3, "ana", 1000, 2000, 10), rec(3, "ben", 1002, 2004, 12), rec(7, "ana", 1200, 2100, -5)]
+    records = [
+        rec(3, "ana", 1000, 2000, 10),
+        rec(3, "ben", 1002, 2004, 12),
+        rec(7, "ana", 1200, 2100, -5),
+    ]
     truth = consensus_poses(records, floor=default_floor())
     assert [p.frame for p in truth] == [3, 7]
     assert truth[0].x_m == pytest.approx(1.001)

@@ -38,7 +38,9 @@ def test_a_session_labels_unlabeled_frames_first_spread_out_then_disagreements()
 def test_a_second_annotator_gets_the_frames_with_the_largest_disagreement_first():
     records = [rec(f, "ana") for f, _ in KEPT]
     records.append(rec(30, "ben", x=1.004))  # ben disagrees by 4 mm on frame 30
-    estimates = {50: Pose(50, 6.0, 1.0, 1.0, 3.0, PoseStatus.MEASURED)}  # estimate 3 deg off on frame 50
+    estimates = {
+        50: Pose(50, 6.0, 1.0, 1.0, 3.0, PoseStatus.MEASURED)
+    }  # estimate 3 deg off on frame 50
     offer = next_frame(KEPT, records, annotator="cleo", estimates=estimates)
     assert offer.reason == "disagreement"
     assert offer.frame == 50  # 3 deg x 2.5 mm/deg = 7.5 mm beats 4 mm
@@ -62,4 +64,10 @@ def test_offer_json_has_frame_time_and_counts():
     data = next_frame(KEPT, [rec(40, "ben")], annotator="ana").to_json()
     assert data["frame"] in (10, 20, 60)
     assert data["t"] == pytest.approx(data["frame"] / 10 * 1.2)
-    assert data["counts"] == {"kept": 9, "labeled": 1, "labeled_by_annotator": 0, "skipped": 0, "remaining": 9}
+    assert data["counts"] == {
+        "kept": 9,
+        "labeled": 1,
+        "labeled_by_annotator": 0,
+        "skipped": 0,
+        "remaining": 9,
+    }

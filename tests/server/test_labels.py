@@ -16,7 +16,10 @@ pytest_plugins = ["tests.server.test_labels_common"]  # fixtures: client, make_c
 
 
 def post_label(client, seeded: SeededRun, frame: int, annotator: str, **kwargs):
-    return client.post(f"/api/runs/{seeded.run_id}/frames/{frame}/labels", json=seeded.body(frame, annotator, **kwargs))
+    return client.post(
+        f"/api/runs/{seeded.run_id}/frames/{frame}/labels",
+        json=seeded.body(frame, annotator, **kwargs),
+    )
 
 
 def test_true_clicks_give_the_true_pose_and_the_estimates_difference(client, seeded):
@@ -30,7 +33,9 @@ def test_true_clicks_give_the_true_pose_and_the_estimates_difference(client, see
     assert data["pose"]["theta_deg"] == pytest.approx(truth.theta_deg, abs=1e-6)
     assert data["label"]["version"] == 1 and data["label"]["status"] == "active"
     assert data["label"]["view"] == "topdown" and data["label"]["zoom"] == 16
-    assert data["label"]["crosshair_px"] == pytest.approx(seeded.clicks(frame).crosshair_px.tolist())
+    assert data["label"]["crosshair_px"] == pytest.approx(
+        seeded.clicks(frame).crosshair_px.tolist()
+    )
     # the estimate is truth + ESTIMATE_ERROR: the difference shows it
     assert data["difference"]["dx_mm"] == pytest.approx(ESTIMATE_ERROR[0] * 1000, abs=1e-3)
     assert data["difference"]["dy_mm"] == pytest.approx(ESTIMATE_ERROR[1] * 1000, abs=1e-3)
@@ -55,13 +60,19 @@ def test_unknown_run_and_frames_that_were_not_kept_are_404_with_a_reason(client,
 @pytest.mark.parametrize(
     ("change", "reason", "field"),
     [
-        (lambda b: b.update(crosshair_px=[2500.0, 100.0]), "outside the 1920x1200 image", "crosshair_px"),
+        (
+            lambda b: b.update(crosshair_px=[2500.0, 100.0]),
+            "outside the 1920x1200 image",
+            "crosshair_px",
+        ),
         (lambda b: b["corners_px"][1].__setitem__(1, -3.0), "P2 (", "corners_px"),
         (lambda b: b.update(annotator="  "), "annotator", "annotator"),
         (lambda b: b.update(square=[99, 0]), "off the 24x18 floor", "square"),
     ],
 )
-def test_clicks_that_cannot_be_a_label_are_422_with_the_reason(client, seeded, change, reason, field):
+def test_clicks_that_cannot_be_a_label_are_422_with_the_reason(
+    client, seeded, change, reason, field
+):
     body = seeded.body(seeded.kept[0], "ana")
     change(body)
     response = client.post(f"/api/runs/{seeded.run_id}/frames/{seeded.kept[0]}/labels", json=body)
@@ -76,7 +87,9 @@ def test_a_corner_of_the_wrong_square_is_refused_with_the_side_length(client, se
     clicks = seeded.clicks(frame)
     q1, q2, q3 = seeded.rig.robot_from_pixels(clicks.corners_px)
     body = {**clicks.to_request(), "annotator": "ana"}
-    body["corners_px"][1] = seeded.rig.pixels_from_robot(np.array([q2 + q3 - q1]))[0].tolist()  # the diagonal corner
+    body["corners_px"][1] = seeded.rig.pixels_from_robot(np.array([q2 + q3 - q1]))[
+        0
+    ].tolist()  # the diagonal corner
     response = client.post(f"/api/runs/{seeded.run_id}/frames/{frame}/labels", json=body)
     assert response.status_code == 422
     assert "a square side is 16.67 cm" in response.json()["detail"]
@@ -88,7 +101,9 @@ def test_p2_along_the_other_line_still_gives_the_true_heading(client, seeded):
     response = client.post(f"/api/runs/{seeded.run_id}/frames/{frame}/labels", json=body)
     assert response.status_code == 201
     assert response.json()["pose"]["p2_along"] == "y"
-    assert response.json()["pose"]["theta_deg"] == pytest.approx(seeded.truth[frame].theta_deg, abs=1e-6)
+    assert response.json()["pose"]["theta_deg"] == pytest.approx(
+        seeded.truth[frame].theta_deg, abs=1e-6
+    )
 
 
 def test_two_annotators_on_one_frame_both_count_and_their_agreement_is_reported(client, seeded):
@@ -96,7 +111,10 @@ def test_two_annotators_on_one_frame_both_count_and_their_agreement_is_reported(
     assert post_label(client, seeded, frame, "ana").status_code == 201
     body = seeded.body(frame, "ben")
     body["crosshair_px"][0] += 2.0  # ben clicks 2 px to the right
-    assert client.post(f"/api/runs/{seeded.run_id}/frames/{frame}/labels", json=body).status_code == 201
+    assert (
+        client.post(f"/api/runs/{seeded.run_id}/frames/{frame}/labels", json=body).status_code
+        == 201
+    )
     labels = client.get(f"/api/runs/{seeded.run_id}/frames/{frame}/labels").json()
     assert sorted(label["annotator"] for label in labels["data"]) == ["ana", "ben"]
     result = client.get(f"/api/runs/{seeded.run_id}/agreement").json()
@@ -114,12 +132,17 @@ def test_resubmitting_needs_the_current_version_and_keeps_the_history(client, se
     second = post_label(client, seeded, frame, "ana", expected_version=1)
     assert second.status_code == 201 and second.json()["label"]["version"] == 2
     stale = client.post(
-        f"/api/runs/{seeded.run_id}/frames/{frame}/labels", json=seeded.body(frame, "ana"), headers={"If-Match": '"1"'}
+        f"/api/runs/{seeded.run_id}/frames/{frame}/labels",
+        json=seeded.body(frame, "ana"),
+        headers={"If-Match": '"1"'},
     )
     assert stale.status_code == 409 and "expected version 1" in stale.json()["detail"]
     history = client.get(f"/api/labels/{second.json()['label']['id']}/history").json()["data"]
     assert [(h["version"], h["status"]) for h in history] == [(1, "superseded"), (2, "active")]
-    assert history[0]["superseded_by_id"] == history[1]["id"] and history[1]["supersedes_id"] == history[0]["id"]
+    assert (
+        history[0]["superseded_by_id"] == history[1]["id"]
+        and history[1]["supersedes_id"] == history[0]["id"]
+    )
     assert client.get(f"/api/runs/{seeded.run_id}/labels").json()["count"] == 1
 
 
@@ -132,7 +155,9 @@ def test_edit_and_delete_keep_every_row(client, seeded):
     assert edited.status_code == 200, edited.text
     new = edited.json()["label"]
     assert new["version"] == 2 and new["annotator"] == "ana" and new["supersedes_id"] == label_id
-    assert client.put(f"/api/labels/{label_id}", json=body).status_code == 409  # the old id is stale now
+    assert (
+        client.put(f"/api/labels/{label_id}", json=body).status_code == 409
+    )  # the old id is stale now
     assert client.put(f"/api/labels/{new['id']}", json=seeded.body(frame, "ben")).status_code == 403
     assert client.delete(f"/api/labels/{new['id']}", headers={"If-Match": '"1"'}).status_code == 409
     deleted = client.delete(f"/api/labels/{new['id']}", headers={"If-Match": '"2"'})
@@ -169,8 +194,15 @@ def test_state_changing_label_routes_need_the_token(make_client):
     seeded = seed_run(client)
     url = f"/api/runs/{seeded.run_id}/frames/{seeded.kept[0]}/labels"
     assert client.post(url, json=seeded.body(seeded.kept[0], "ana")).status_code == 401
-    assert client.post(url, json=seeded.body(seeded.kept[0], "ana"), headers={"Authorization": "Bearer nope"}).status_code == 403
-    ok = client.post(url, json=seeded.body(seeded.kept[0], "ana"), headers={"Authorization": "Bearer s3cret"})
+    assert (
+        client.post(
+            url, json=seeded.body(seeded.kept[0], "ana"), headers={"Authorization": "Bearer nope"}
+        ).status_code
+        == 403
+    )
+    ok = client.post(
+        url, json=seeded.body(seeded.kept[0], "ana"), headers={"Authorization": "Bearer s3cret"}
+    )
     assert ok.status_code == 201
     label_id = ok.json()["label"]["id"]
     assert client.delete(f"/api/labels/{label_id}").status_code == 401
@@ -194,7 +226,11 @@ def test_the_next_frame_spreads_over_the_run_and_honours_skips(client, seeded):
     middle = seeded.kept[(len(seeded.kept) - 1) // 2]
     assert first["frame"] == middle and first["reason"] == "unlabeled"
     assert first["image_url"] == f"/api/runs/{seeded.run_id}/frames/{middle}.jpg"
-    assert first["views"] == {"raw": [1920, 1200], "undistorted": [1920, 1200], "topdown": [900, 900]}
+    assert first["views"] == {
+        "raw": [1920, 1200],
+        "undistorted": [1920, 1200],
+        "topdown": [900, 900],
+    }
     assert first["counts"]["kept"] == len(seeded.kept)
     post_label(client, seeded, middle, "ana")
     second = client.get(url, params={"annotator": "ana"}).json()
@@ -202,7 +238,9 @@ def test_the_next_frame_spreads_over_the_run_and_honours_skips(client, seeded):
     skipped = client.get(url, params={"annotator": "ana", "skip": f"{second['frame']}"}).json()
     assert skipped["frame"] not in (middle, second["frame"])
     assert client.get(url, params={"annotator": "ana", "skip": "x"}).status_code == 422
-    done = client.get(url, params={"annotator": "ana", "skip": ",".join(map(str, seeded.kept))}).json()
+    done = client.get(
+        url, params={"annotator": "ana", "skip": ",".join(map(str, seeded.kept))}
+    ).json()
     assert done["frame"] is None and done["reason"] == "done"
 
 
@@ -211,9 +249,18 @@ def test_clicks_in_other_views_convert_exactly_to_raw_pixels(client, seeded, vie
     raw = seeded.clicks(seeded.kept[0]).corners_px
     view_map = ViewMap(view, seeded.rig)
     in_view = view_map.from_raw(raw)
-    response = client.post(f"/api/runs/{seeded.run_id}/views/{view}/to-raw", json={"points": in_view.tolist()})
+    response = client.post(
+        f"/api/runs/{seeded.run_id}/views/{view}/to-raw", json={"points": in_view.tolist()}
+    )
     assert response.status_code == 200
     assert np.allclose(response.json()["points"], raw, atol=1e-6)
-    back = client.post(f"/api/runs/{seeded.run_id}/views/{view}/from-raw", json={"points": raw.tolist()}).json()
+    back = client.post(
+        f"/api/runs/{seeded.run_id}/views/{view}/from-raw", json={"points": raw.tolist()}
+    ).json()
     assert np.allclose(back["points"], in_view, atol=1e-6)
-    assert client.post(f"/api/runs/{seeded.run_id}/views/sideways/to-raw", json={"points": []}).status_code == 404
+    assert (
+        client.post(
+            f"/api/runs/{seeded.run_id}/views/sideways/to-raw", json={"points": []}
+        ).status_code
+        == 404
+    )

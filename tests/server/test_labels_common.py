@@ -36,12 +36,18 @@ ESTIMATE_ERROR = (0.0008, -0.0004, 0.25)
 
 def test_rig() -> Rig:
     camera = CameraModel(
-        "fisheye", 1920, 1200, np.array([[600.0, 0, 959.5], [0, 600.0, 599.5], [0, 0, 1]]), np.array([0.03, -0.01, 0.002, -0.0005])
+        "fisheye",
+        1920,
+        1200,
+        np.array([[600.0, 0, 959.5], [0, 600.0, 599.5], [0, 0, 1]]),
+        np.array([0.03, -0.01, 0.002, -0.0005]),
     )
     mount = Mount((-0.17, 0.0, 0.22), tilt_deg=30.0)
     rig = Rig(camera, topdown_from_mount(mount), Crosshair("laser", None), mount)
     origin_px = rig.pixels_from_robot(np.zeros((1, 2)))[0]
-    return Rig(camera, rig.topdown, Crosshair("laser", (float(origin_px[0]), float(origin_px[1]))), mount)
+    return Rig(
+        camera, rig.topdown, Crosshair("laser", (float(origin_px[0]), float(origin_px[1]))), mount
+    )
 
 
 test_rig.__test__ = False  # type: ignore[attr-defined]  # a helper, not a test
@@ -63,10 +69,14 @@ class SeededRun:
 
 
 def true_pose(k: int) -> Pose:
-    return Pose(k, k * 0.12, 1.05 + 0.021 * k, 1.55 + 0.013 * k, 20.0 + 2.0 * k, PoseStatus.MEASURED, True)
+    return Pose(
+        k, k * 0.12, 1.05 + 0.021 * k, 1.55 + 0.013 * k, 20.0 + 2.0 * k, PoseStatus.MEASURED, True
+    )
 
 
-def seed_run(client: TestClient, *, frames: int = FRAMES, keep_every: int = KEEP_EVERY) -> SeededRun:
+def seed_run(
+    client: TestClient, *, frames: int = FRAMES, keep_every: int = KEEP_EVERY
+) -> SeededRun:
     """A finished run with rig, floor, estimates and kept frames, written as the server would."""
     app = client.app
     settings: Settings = app.state.settings
@@ -78,11 +88,25 @@ def seed_run(client: TestClient, *, frames: int = FRAMES, keep_every: int = KEEP
         (run_dir / "frames").mkdir(parents=True)
         save_rig(rig, run_dir / "rig.yaml")
         save_floor(floor, run_dir / "floor.yaml")
-        crud.update_run(session, run_id=run_id, rig_path=f"runs/{run_id}/rig.yaml", floor_path=f"runs/{run_id}/floor.yaml")
+        crud.update_run(
+            session,
+            run_id=run_id,
+            rig_path=f"runs/{run_id}/rig.yaml",
+            floor_path=f"runs/{run_id}/floor.yaml",
+        )
         truth = {k: true_pose(k) for k in range(frames)}
         dx, dy, dtheta = ESTIMATE_ERROR
         estimates = [
-            Pose(k, p.t, p.x_m + dx, p.y_m + dy, p.theta_deg + dtheta, PoseStatus.MEASURED, True, floor.square_of(np.array([p.x_m + dx, p.y_m + dy])))
+            Pose(
+                k,
+                p.t,
+                p.x_m + dx,
+                p.y_m + dy,
+                p.theta_deg + dtheta,
+                PoseStatus.MEASURED,
+                True,
+                floor.square_of(np.array([p.x_m + dx, p.y_m + dy])),
+            )
             for k, p in truth.items()
         ]
         crud.insert_poses(session, run_id=run_id, poses=estimates)
@@ -93,7 +117,17 @@ def seed_run(client: TestClient, *, frames: int = FRAMES, keep_every: int = KEEP
         for k in kept:
             relative = Path("runs") / str(run_id) / "frames" / f"{k:06d}.jpg"
             (settings.data_dir / relative).write_bytes(jpeg.tobytes())
-            records.append(FrameRecord(run_id=run_id, frame=k, t=truth[k].t, width=1920, height=1200, path=str(relative), reason="every_n"))
+            records.append(
+                FrameRecord(
+                    run_id=run_id,
+                    frame=k,
+                    t=truth[k].t,
+                    width=1920,
+                    height=1200,
+                    path=str(relative),
+                    reason="every_n",
+                )
+            )
         crud.add_frame_records(session, records=records)
         crud.update_run(session, run_id=run_id, frames=frames, poses=frames, kept_frames=len(kept))
     return SeededRun(run_id, rig, floor, truth, kept)
@@ -105,7 +139,9 @@ def make_client(tmp_path):
     clients = []
 
     def make(**overrides) -> TestClient:
-        settings = Settings(data_dir=tmp_path / f"data{len(clients)}", viser_enabled=False, **overrides)
+        settings = Settings(
+            data_dir=tmp_path / f"data{len(clients)}", viser_enabled=False, **overrides
+        )
         client = TestClient(create_app(settings))
         client.__enter__()
         clients.append(client)

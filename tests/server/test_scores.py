@@ -39,7 +39,9 @@ def test_the_table_shows_the_estimates_known_error_against_the_labels(client, se
     assert score["table"]["wrong_squares"] == 0
     assert score["paper"]["x"]["mae"] == 0.92
     assert len(score["frames"]) == 5
-    assert score["frames"][0]["e_pos_mm"] == pytest.approx(float((0.8**2 + 0.4**2) ** 0.5), abs=1e-3)
+    assert score["frames"][0]["e_pos_mm"] == pytest.approx(
+        float((0.8**2 + 0.4**2) ** 0.5), abs=1e-3
+    )
     worst = score["worst"][0]
     assert worst["label_url"] == f"/label?run={seeded.run_id}&frame={worst['frame']}"
 
