@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from groundgazer.geometry import apply_homography
+from groundgazer.localize.overlay import draw_overlay, overlay_geometry
 from groundgazer.rig import Rig
 from groundgazer.views import ViewMap
 
@@ -88,7 +89,7 @@ class CheckRenderer:
     def _view_panel(self, view: ViewMap, frame: np.ndarray, result, title: str) -> np.ndarray:
         warped = view.render(frame).copy()
         if result is not None:
-            _draw_marks(warped, result, view.from_raw, shrink=self._shrink(warped))
+            _draw_marks(warped, result, self.rig, view.from_raw, shrink=self._shrink(warped))
         return self._fit(warped, title)
 
     def _topdown_panel(self, frame: np.ndarray, result) -> np.ndarray:
@@ -115,7 +116,9 @@ class CheckRenderer:
                 warped, _int_point(origin), _int_point(end), color, 2, cv2.LINE_AA, tipLength=0.15
             )
         if result is not None:
-            _draw_marks(warped, result, self.topdown.from_raw, shrink=self._shrink(warped))
+            _draw_marks(
+                warped, result, self.rig, self.topdown.from_raw, shrink=self._shrink(warped)
+            )
         return self._fit(
             warped, "top-down (robot frame, forward up; yellow = forward, cyan = left)"
         )
@@ -187,7 +190,7 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
         + (f"   fit residual {result.residual_px:.3f} px" if result.residual_px is not None else "")
     )
     if result.crosshair_px is not None:
-        source = getattr(result, "crosshair_source", "")
+        source = result.crosshair_source
         lines.append(
             f"crosshair at ({result.crosshair_px[0]:.1f}, {result.crosshair_px[1]:.1f}) px"
             + (f"  [{source}]" if source else "")
@@ -235,19 +238,16 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
 
 # ------------------------------------------------------------------ drawing helpers
 def _localizer_overlay(frame: np.ndarray, result, rig: Rig, *, shrink: float) -> np.ndarray:
-    try:
-        from groundgazer.localize.overlay import draw_overlay
-    except ImportError:  # the overlay module is optional for the check view
-        log.debug("groundgazer.localize.overlay not available; drawing the check view's own marks")
-        _draw_marks(
-            frame, result, lambda points: np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        )
-        return frame
     return draw_overlay(frame, result, rig)
 
 
 def _draw_marks(
-    image: np.ndarray, result, to_view: Callable[[np.ndarray], np.ndarray], *, shrink: float = 1.0
+    image: np.ndarray,
+    result,
+    rig: Rig,
+    to_view: Callable[[np.ndarray], np.ndarray],
+    *,
+    shrink: float = 1.0,
 ) -> None:
     """Corners, the crosshair square, laser arms, crosshair and markers mapped from raw pixels into a view.
 
@@ -258,11 +258,12 @@ def _draw_marks(
     for point in to_view(result.corners_px) if len(result.corners_px) else ():
         if np.all(np.isfinite(point)):
             cv2.circle(image, _int_point(point), round(5 * k), CORNER_COLOR, thick, cv2.LINE_AA)
-    if result.square_corners_px is not None:
-        polygon = _dense_polygon(result.square_corners_px, to_view)
+    geometry = overlay_geometry(result, rig)
+    if geometry.square_corners_px is not None:
+        polygon = _dense_polygon(geometry.square_corners_px, to_view)
         if polygon is not None:
             cv2.polylines(image, [polygon], True, SQUARE_COLOR, thick, cv2.LINE_AA)
-    for arm in getattr(result, "crosshair_arms_px", ()) or ():
+    for arm in geometry.arms_px:
         points = to_view(np.asarray(arm, dtype=np.float64).reshape(-1, 2))
         points = np.round(points[np.all(np.isfinite(points), axis=1)]).astype(np.int32)
         if len(points) >= 2:

@@ -6,7 +6,9 @@ measured on the simulator's ``paper`` and ``hard`` presets (docs/localizer.md).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from groundgazer.localize.motion import MotionLimits
 
 HEADING_SOURCES = ("laser", "chessboard")
 CROSSHAIR_FALLBACKS = ("vibration", "recent", "predict")
@@ -55,13 +57,21 @@ class LocalizerConfig:
     )
     recent_crosshair_frames: int = 8
     # --- square identity
-    marker_every: int = 10  # frames between marker checks once anchored
+    marker_every: int = 10  # frames between marker checks while tracking is certain
     marker_view_m: float = 0.9  # side of the top-down marker-search view
     marker_m_per_px: float = 0.0015
-    track_max_residual_squares: float = 0.3  # lattice vs prediction: more than this is doubtful
-    use_parity: bool = True
-    # --- failures
-    max_predicted_frames: int = 8
+    use_parity: bool = True  # the colour of the crosshair's square must match the square chosen
+    # what the robot can do (a rig's ``motion`` section overrides it): bounds the square choice
+    motion: MotionLimits = field(default_factory=MotionLimits)
+    # --- failures: a prediction is reported (status predicted) for at most this long after
+    # the last measured pose, and only while its one-sigma position error stays below the cap
+    max_predict_s: float = 1.0
+    max_predicted_sigma_m: float = 0.02
+    # --- uncertainty (one sigma) of a measured pose: what the statistics of one frame cannot
+    # see (print and calibration limits, residual bias), added in quadrature (docs/localizer.md)
+    sigma_floor_m: float = 0.00002
+    sigma_floor_deg: float = 0.004
+    sigma_virtual_m: float = 0.0001  # crosshair from the vibration model / a fixed pixel
 
     def __post_init__(self) -> None:
         if self.heading_source not in HEADING_SOURCES:
@@ -75,6 +85,10 @@ class LocalizerConfig:
         if self.min_corners < 4:
             raise ValueError(
                 f"min_corners: a homography needs at least 4 corners, got {self.min_corners}"
+            )
+        if not self.max_predict_s >= 0 or not self.max_predicted_sigma_m >= 0:
+            raise ValueError(
+                f"max_predict_s/max_predicted_sigma_m: expected >= 0, got {self.max_predict_s}, {self.max_predicted_sigma_m}"
             )
         if self.marker_every < 1:
             raise ValueError(f"marker_every: expected >= 1, got {self.marker_every}")

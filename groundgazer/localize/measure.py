@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from groundgazer.floor import FloorMap
@@ -32,8 +33,17 @@ from groundgazer.localize.crosshair import (
 )
 from groundgazer.localize.lattice import LatticeEstimate, estimate_lattice, lattice_mask
 from groundgazer.localize.regions import FloorWindow, arm_strip, square_window, stack_windows
+from groundgazer.localize.uncertainty import (
+    crosshair_covariance,
+    homography_uncertainty,
+    laser_heading_sigma_deg,
+)
 from groundgazer.localize.vibration import VibrationModel
 from groundgazer.rig import Rig
+
+# Why a frame was not measured (the pose's ``reason``): nothing grid-like in the lattice window,
+# a grid but too few corners for the local homography, or the lattice but no crosshair.
+NO_FLOOR, NO_LATTICE, NO_LASER = "no_floor", "no_lattice", "no_laser"
 
 LASER_SIGMA_M = (
     0.0012  # typical laser line sigma on the floor (only sets smoothing and centroid windows)
@@ -100,6 +110,9 @@ class FrameMeasurement:
     in L by the configured method (laser arms or chessboard), with
     ``heading_chessboard_deg`` / ``heading_laser_deg`` both kept for analysis;
     ``origin_dark``: lattice square (0, 0) is blue (None: no vote).
+    ``cov_lattice`` (2,2): one-sigma covariance of ``centre_lattice`` (squares^2) and
+    ``sigma_heading_deg`` of the heading, from the measurement (``uncertainty.py``).
+    ``failure``: why nothing was measured (``FAILURES``), "" when measured.
     """
 
     lattice: LatticeEstimate | None = None
@@ -112,11 +125,23 @@ class FrameMeasurement:
     heading_chessboard_deg: float | None = None
     heading_laser_deg: float | None = None
     origin_dark: bool | None = None
+    cov_lattice: np.ndarray | None = None
+    sigma_heading_deg: float | None = None
+    failure: str = ""
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def has_lattice(self) -> bool:
         return self.homography is not None
+
+    @property
+    def measured(self) -> bool:
+        """A crosshair position and heading in the frame's lattice."""
+        return (
+            self.centre_lattice is not None
+            and self.heading_lattice_deg is not None
+            and self.homography is not None
+        )
 
 
 def measure_frame(
@@ -132,18 +157,23 @@ def measure_frame(
     timings: dict[str, float] = {}
     start = time.perf_counter()
     window = regions.lattice.sample(image)
-    estimate = estimate_lattice(
-        window[..., 2], regions.lattice, square_m=square_m, mask=regions.lattice_mask
+    red = window[..., 2]
+    estimate = (
+        estimate_lattice(red, regions.lattice, square_m=square_m, mask=regions.lattice_mask)
+        if _has_contrast(red, regions.lattice.valid, config.saddle_min_contrast)
+        else None
     )
     timings["lattice"] = _ms(start)
     if estimate is None:
-        return FrameMeasurement(timings_ms=timings)
+        return FrameMeasurement(failure=NO_FLOOR, timings_ms=timings)
 
     start = time.perf_counter()
     corners, homography = _corners_and_homography(image, rig, estimate, config, square_m=square_m)
     timings["corners"] = _ms(start)
     if homography is None or corners is None:
-        return FrameMeasurement(lattice=estimate, corners=corners, timings_ms=timings)
+        return FrameMeasurement(
+            lattice=estimate, corners=corners, failure=NO_LATTICE, timings_ms=timings
+        )
 
     start = time.perf_counter()
     H_lattice_robot = homography.H_lattice_normalized @ rig.require_topdown().H_normalized_robot
@@ -183,10 +213,20 @@ def measure_frame(
     if centre is not None and not np.isfinite(centre).all():
         centre, source = None, "none"
     heading_laser = fit.heading_lattice_deg if fit is not None else None
-    if config.heading_source == "laser" and heading_laser is not None:
-        heading = heading_laser
-    else:
-        heading = heading_chessboard
+    use_laser_heading = config.heading_source == "laser" and fit is not None
+    heading = heading_laser if use_laser_heading else heading_chessboard
+    cov = sigma_heading = None
+    if centre is not None:
+        cov, sigma_heading = _uncertainty(
+            corners,
+            homography,
+            rig,
+            fit,
+            centre,
+            config,
+            square_m=square_m,
+            laser_heading=use_laser_heading,
+        )
     timings["crosshair"] = _ms(start)
     return FrameMeasurement(
         lattice=estimate,
@@ -199,8 +239,43 @@ def measure_frame(
         heading_chessboard_deg=heading_chessboard,
         heading_laser_deg=heading_laser,
         origin_dark=origin_dark,
+        cov_lattice=cov,
+        sigma_heading_deg=sigma_heading,
+        failure="" if centre is not None else NO_LASER,
         timings_ms=timings,
     )
+
+
+def _uncertainty(
+    corners: RefinedCorners,
+    homography: LatticeHomography,
+    rig: Rig,
+    fit: CrosshairFit | None,
+    centre: np.ndarray,
+    config: LocalizerConfig,
+    *,
+    square_m: float,
+    laser_heading: bool,
+) -> tuple[np.ndarray, float]:
+    """One-sigma covariance of the crosshair (squares^2) and of the heading (deg)."""
+    cov_h, sigma_rot = homography_uncertainty(corners, homography, rig.camera, centre)
+    if fit is not None:
+        cov_point = crosshair_covariance(fit)
+    else:  # vibration model, recent pixels or a virtual crosshair
+        cov_point = np.eye(2) * (config.sigma_virtual_m / square_m) ** 2
+    cov = cov_h + cov_point + np.eye(2) * (config.sigma_floor_m / square_m) ** 2
+    if laser_heading and fit is not None:
+        heading = laser_heading_sigma_deg(fit)
+    else:
+        heading = float(np.rad2deg(sigma_rot))
+    return cov, float(np.hypot(heading, config.sigma_floor_deg))
+
+
+def _has_contrast(channel: np.ndarray, valid: np.ndarray, min_contrast: float) -> bool:
+    """A chessboard in view: blue and white differ by far more than ``min_contrast`` DN in red,
+    so the window's spread is large; a blank, dark or covered view has none."""
+    _, std = cv2.meanStdDev(channel, mask=valid.astype(np.uint8))
+    return bool(std[0, 0] >= 0.25 * min_contrast)
 
 
 def _ms(start: float) -> float:

@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundgazer.geometry import SE2
+from groundgazer.localize.identity import GridAlignment
 from groundgazer.localize.markers import MarkerDetection
+from groundgazer.localize.measure import FrameMeasurement
 from groundgazer.poses import Pose
 
 
@@ -15,16 +17,17 @@ from groundgazer.poses import Pose
 class FrameResult:
     """One frame's result.  Pixels are raw-frame pixels (OpenCV convention).
 
-    ``pose``: the pose (status, anchored, square).
+    ``pose``: the pose (status, anchored, square, sigmas, reason).
     ``crosshair_px`` (2,): raw pixel of the crosshair centre used (None without one).
     ``corners_px`` (N,2) / ``corners_world_m`` (N,2): the corners used in the fit and
-    their world positions (in the start frame while not anchored).
-    ``square_corners_px`` (4,2): the crosshair square's corners, counter-clockwise
-    from its (i*s, j*s) corner.
+    their world positions (in the segment's frame while not anchored).
     ``markers``: decoded markers (empty when no search ran this frame).
-    ``anchor_correction``: set on the frame that first anchored: T_world_start,
-    to apply to the earlier, unanchored poses.
-    ``crosshair_arms_px``: sampled points of the two fitted laser lines, for drawing.
+    ``anchor_correction``: set on the frame that anchored a relative segment: T_world_segment,
+    to apply to that segment's earlier, unanchored poses, i.e. those of frames
+    ``anchor_from_frame`` (None: all earlier unanchored ones) up to this one.
+    ``measurement`` / ``alignment``: the frame's measurement in its own lattice and the grid
+    symmetry that put it into the world (what ``overlay.overlay_geometry`` draws from).
+    ``events``: things a user should hear about (e.g. a marker contradicting the track).
     ``timings_ms``: per stage, plus ``total``.
     """
 
@@ -32,12 +35,16 @@ class FrameResult:
     crosshair_px: np.ndarray | None = None
     corners_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     corners_world_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    square_corners_px: np.ndarray | None = None
     markers: tuple[MarkerDetection, ...] = ()
     anchor_correction: SE2 | None = None
-    crosshair_arms_px: tuple[np.ndarray, ...] = ()
-    crosshair_source: str = "none"
-    residual_px: float | None = None
+    anchor_from_frame: int | None = None
+    measurement: FrameMeasurement | None = None
+    alignment: GridAlignment | None = None
+    events: tuple[str, ...] = ()
+    # TODO(codec): move into Pose once the pose codec has the sigma and reason columns
+    sigma_xy_m: tuple[float, float] | None = None
+    sigma_theta_deg: float | None = None
+    reason: str = ""
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -54,8 +61,14 @@ class FrameResult:
             if px.shape != (2,):
                 raise ValueError(f"crosshair_px: expected shape (2,), got {px.shape}")
             object.__setattr__(self, "crosshair_px", px)
-        if self.square_corners_px is not None:
-            sq = np.asarray(self.square_corners_px, dtype=np.float64)
-            if sq.shape != (4, 2):
-                raise ValueError(f"square_corners_px: expected shape (4,2), got {sq.shape}")
-            object.__setattr__(self, "square_corners_px", sq)
+
+    @property
+    def crosshair_source(self) -> str:
+        """laser | vibration | recent | virtual | none: where the crosshair came from."""
+        return self.measurement.crosshair_source if self.measurement is not None else "none"
+
+    @property
+    def residual_px(self) -> float | None:
+        """RMS reprojection residual of the corners in the local homography (px)."""
+        m = self.measurement
+        return m.homography.residual_px if m is not None and m.homography is not None else None

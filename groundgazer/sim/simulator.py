@@ -218,8 +218,27 @@ class Simulator:
             topdown=topdown_from_mount(self.mount),
             crosshair=crosshair,
             mount=self.mount,
+            extra={"motion": self._declared_motion()},
             source="simulator",
         )
+
+    def _declared_motion(self) -> dict[str, float]:
+        """The simulated robot's ``motion`` section (what the localizer may assume it can do):
+        the drive's own maxima over a loop, with a margin (25 %; 50 % for the turn acceleration,
+        a second derivative of the path table)."""
+        step = 0.02
+        t = np.arange(0.0, self.trajectory.loop_time_s, step)
+        poses = np.array([self.trajectory.pose(float(x)) for x in t])
+        velocity = np.gradient(poses[:, :2], step, axis=0)
+        accel = np.gradient(velocity, step, axis=0)
+        omega = np.gradient(np.rad2deg(np.unwrap(np.deg2rad(poses[:, 2]))), step)
+        alpha = np.gradient(omega, step)
+        return {
+            "max_speed_mps": round(1.25 * float(np.hypot(*velocity.T).max()) + 0.01, 3),
+            "max_accel_mps2": round(1.25 * float(np.hypot(*accel.T).max()) + 0.05, 3),
+            "max_turn_rate_dps": round(1.25 * float(np.abs(omega).max()) + 1.0, 1),
+            "max_turn_accel_dps2": round(1.5 * float(np.abs(alpha).max()) + 5.0, 1),
+        }
 
     # --------------------------------------------------------------- frames
     def render(self, k: int) -> np.ndarray:

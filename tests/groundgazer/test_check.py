@@ -11,7 +11,12 @@ from groundgazer.camera import CameraModel
 from groundgazer.check import CROSSHAIR_COLOR, SQUARE_COLOR, CheckRenderer, describe, render_check
 from groundgazer.cli import main
 from groundgazer.floor import default_floor, save_floor
+from groundgazer.localize.corners import LatticeHomography
+from groundgazer.localize.identity import GridAlignment
+from groundgazer.localize.lattice import LatticeEstimate
 from groundgazer.localize.markers import MarkerDetection
+from groundgazer.localize.measure import FrameMeasurement
+from groundgazer.localize.overlay import overlay_geometry
 from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Crosshair, Mount, Rig, save_rig, topdown_from_mount
@@ -93,7 +98,6 @@ def _result(rig: Rig, *, found: bool = True) -> FrameResult:
         * s
     )
     corners_px = rig.pixels_from_robot(_robot_from_world(grid))
-    square_px = rig.pixels_from_robot(_robot_from_world(FLOOR.square_corners_m(i, j)))
     marker_centre = FLOOR.markers[0].center_m(s)
     marker = MarkerDetection(
         payload="GG:99,99",
@@ -116,9 +120,28 @@ def _result(rig: Rig, *, found: bool = True) -> FrameResult:
         crosshair_px=np.asarray(rig.crosshair.expected_px),
         corners_px=corners_px,
         corners_world_m=grid,
-        square_corners_px=square_px,
         markers=(marker,),
+        measurement=_measurement(rig, (i, j)),
+        alignment=GridAlignment(0, (i, j)),
         timings_ms={"lattice": 1.2, "total": 9.5},
+    )
+
+
+def _measurement(rig: Rig, square: tuple[int, int]) -> FrameMeasurement:
+    """A measurement whose lattice square (0, 0) is world square ``square`` (alignment: no turn)."""
+    s = FLOOR.square_size_m
+    # lattice -> world (metres) -> robot (heading 90 deg) -> normalized camera coordinates
+    T_world_lattice = np.array([[s, 0, square[0] * s], [0, s, square[1] * s], [0, 0, 1]])
+    x0, y0 = ROBOT_IN_WORLD
+    T_robot_world = np.array([[0, 1, -y0], [-1, 0, x0], [0, 0, 1]])
+    H = MOUNT.H_normalized_robot() @ T_robot_world @ T_world_lattice
+    lattice = LatticeEstimate(0.0, np.zeros(2), s, 1.0, (1.0, 1.0))
+    centre = (ROBOT_IN_WORLD / s) - square
+    return FrameMeasurement(
+        lattice=lattice,
+        homography=LatticeHomography(H / H[2, 2], np.ones(4, bool), 0.1),
+        centre_lattice=centre,
+        heading_lattice_deg=90.0,
     )
 
 
@@ -153,7 +176,14 @@ def test_topdown_panel_shows_the_square_as_a_square():
     rig = _rig()
     renderer = CheckRenderer(rig)
     result = _result(rig)
-    square_view = renderer.topdown.from_raw(result.square_corners_px)
+    square_px = overlay_geometry(result, rig).square_corners_px
+    assert square_px is not None
+    assert np.allclose(
+        square_px,
+        rig.pixels_from_robot(_robot_from_world(FLOOR.square_corners_m(*result.pose.square))),
+        atol=1e-6,
+    )
+    square_view = renderer.topdown.from_raw(square_px)
     sides = np.linalg.norm(np.roll(square_view, -1, axis=0) - square_view, axis=1)
     assert np.allclose(sides, FLOOR.square_size_m * rig.topdown.px_per_m, rtol=1e-6)
     figure = renderer.render(_frame(rig), result)

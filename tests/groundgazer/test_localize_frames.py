@@ -11,6 +11,7 @@ from groundgazer.geometry import wrap_deg
 from groundgazer.localize import Localizer, LocalizerConfig, detect_markers
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.measure import RigRegions, measure_frame
+from groundgazer.localize.overlay import overlay_geometry
 from groundgazer.poses import PoseStatus
 from groundgazer.sim import Simulator, preset
 
@@ -50,7 +51,9 @@ def test_clean_frame_corners_crosshair_and_pose_are_exact(k: int) -> None:
     # the crosshair's square, counter-clockwise from its (i*s, j*s) corner
     i, j = pose.square
     assert np.allclose(
-        result.square_corners_px, truth.project_world(sim.floor.square_corners_m(i, j)), atol=0.2
+        overlay_geometry(result, sim.rig).square_corners_px,
+        truth.project_world(sim.floor.square_corners_m(i, j)),
+        atol=0.2,
     )
 
 
@@ -132,7 +135,7 @@ def test_a_few_paper_frames_meet_the_accuracy_bar() -> None:
 
 
 def test_overlay_draws_on_a_copy() -> None:
-    from groundgazer.localize.overlay import draw_overlay
+    from groundgazer.localize.overlay import draw_overlay, overlay_geometry
 
     sim = clean()
     image = clean_frame(0)
@@ -142,7 +145,9 @@ def test_overlay_draws_on_a_copy() -> None:
     assert drawn.shape == image.shape and drawn.dtype == np.uint8
     assert np.array_equal(image, before)
     # the crosshair square's outline is drawn in red where the square is
-    corner = np.round(result.square_corners_px[0]).astype(int)
+    square_px = overlay_geometry(result, sim.rig).square_corners_px
+    assert square_px is not None
+    corner = np.round(square_px[0]).astype(int)
     patch = drawn[corner[1] - 3 : corner[1] + 4, corner[0] - 3 : corner[0] + 4]
     assert (patch[..., 2] > 200).any() and (patch[..., 0] < 60).any()
     # an unreadable frame still gets a text line

@@ -17,10 +17,11 @@ from groundgazer.localize.crosshair import (
     line_centres,
 )
 from groundgazer.localize.identity import (
+    ColourRule,
     GridAlignment,
+    Observation,
     align_to_marker,
-    align_to_prediction,
-    parity_alternatives,
+    candidate_alignments,
     vote_alignment,
 )
 from groundgazer.localize.lattice import estimate_lattice
@@ -190,33 +191,57 @@ def test_fit_crosshair_intersects_the_arms_in_lattice_coordinates() -> None:
     assert abs(fit.heading_lattice_deg - 20.0) < 0.05
 
 
-def test_align_to_prediction_follows_square_jumps_and_quarter_turns() -> None:
+def test_candidates_follow_square_jumps_and_quarter_turns() -> None:
     centre = np.array([0.95, 0.40])  # crosshair near the far edge of lattice square (0, 0)
     # robot heading ~100 deg in the world, lattice heading ~10 deg: one quarter turn
     truth = GridAlignment(1, (7, 3))
     world = truth.world_from_lattice(centre[None], SQUARE)[0]
     predicted = world + np.array([0.03, -0.02])  # prediction a few cm off
-    match = align_to_prediction(
-        centre, 10.0, predicted_m=predicted, predicted_deg=97.0, square_m=SQUARE
+    (only,) = candidate_alignments(
+        Observation(centre, 10.0),
+        predicted_m=predicted,
+        predicted_deg=97.0,
+        reach_m=0.05,
+        reach_deg=5.0,
+        square_m=SQUARE,
+        rule=ColourRule(),
     )
-    assert match.alignment == truth
-    assert match.residual_squares < 0.3
-    assert abs(match.residual_deg - 3.0) < 1e-9
+    assert only.alignment == truth
+    assert only.distance_m == pytest.approx(np.hypot(0.03, 0.02))
+    assert only.turn_error_deg == pytest.approx(3.0)
 
 
-def test_parity_alternatives_start_with_the_nearest_neighbour() -> None:
+def test_square_colour_halves_the_candidates() -> None:
+    """A prediction 0.6 squares off, with a bound of 0.7 squares: two squares fit the motion,
+    only one of them has the colour the corners measured."""
+    floor = default_floor()
     centre = np.array([0.5, 0.5])
     truth = GridAlignment(0, (4, 4))
     world = truth.world_from_lattice(centre[None], SQUARE)[0]
-    predicted = world + np.array(
-        [0.6 * SQUARE, 0.0]
-    )  # a prediction 0.6 squares off: rounds to the wrong square
-    match = align_to_prediction(
-        centre, 0.0, predicted_m=predicted, predicted_deg=0.0, square_m=SQUARE
+    predicted = world + np.array([0.6 * SQUARE, 0.0])
+    dark = floor.square_color(4, 4) == "blue"
+    kwargs = dict(predicted_m=predicted, predicted_deg=0.0, reach_m=0.7 * SQUARE, reach_deg=5.0)
+    blind = candidate_alignments(
+        Observation(centre, 0.0, dark), square_m=SQUARE, rule=ColourRule(), **kwargs
     )
-    assert match.alignment == GridAlignment(0, (5, 4))
-    nearest = parity_alternatives(match, centre, predicted_m=predicted, square_m=SQUARE)[0][1]
-    assert nearest == truth
+    assert [c.alignment for c in blind] == [GridAlignment(0, (5, 4)), truth]
+    seen = candidate_alignments(
+        Observation(centre, 0.0, dark), square_m=SQUARE, rule=ColourRule(floor=floor), **kwargs
+    )
+    assert [c.alignment for c in seen] == [truth]
+    # in the world, squares off the floor map are not candidates
+    edge = GridAlignment(0, (-1, 4))
+    off = candidate_alignments(
+        Observation(centre, 0.0, floor.square_color(0, 4) == "blue"),
+        predicted_m=edge.world_from_lattice(centre[None], SQUARE)[0] + (0.6 * SQUARE, 0.0),
+        predicted_deg=0.0,
+        reach_m=0.7 * SQUARE,
+        reach_deg=5.0,
+        square_m=SQUARE,
+        rule=ColourRule(),
+        floor=floor,
+    )
+    assert [c.alignment for c in off] == [GridAlignment(0, (0, 4))]
 
 
 def test_grid_alignment_round_trip_and_correction() -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import replace
 from functools import lru_cache
 
@@ -131,49 +130,30 @@ def test_crosshair_hidden_falls_back(
 
 def test_nothing_visible_predicts_then_is_lost_then_recovers() -> None:
     sim = drive()
-    config = LocalizerConfig(max_predicted_frames=3)
+    # predictions for up to three frame times after the last measured pose
+    config = LocalizerConfig(max_predict_s=3.5 / sim.fps)
     localizer = Localizer(sim.rig, sim.floor, config=config)
     grey = np.full((sim.rig.camera.height, sim.rig.camera.width, 3), 128, np.uint8)
-    statuses = []
-    for k in range(2):
-        statuses.append(localizer.process(frame(k), t=k / sim.fps, frame=k).pose.status)
+    results = [localizer.process(frame(k), t=k / sim.fps, frame=k) for k in range(2)]
     for k in range(2, 7):
-        result = localizer.process(grey, t=k / sim.fps, frame=k)
-        statuses.append(result.pose.status)
-        if result.pose.status == PoseStatus.PREDICTED:
-            assert error_mm(result.pose, k) < 10.0
-    statuses.append(localizer.process(None, t=7 / sim.fps, frame=7).pose.status)
+        results.append(localizer.process(grey, t=k / sim.fps, frame=k))
+    results.append(localizer.process(None, t=7 / sim.fps, frame=7))
     back = localizer.process(frame(8), t=8 / sim.fps, frame=8)
+    statuses = [r.pose.status for r in results]
     assert statuses == [PoseStatus.MEASURED, PoseStatus.TRACKED] + [PoseStatus.PREDICTED] * 3 + [
         PoseStatus.LOST
     ] * 2 + [PoseStatus.UNREADABLE]
-    # after being lost the localizer checks markers again before trusting its track
-    assert back.pose.status == PoseStatus.MEASURED and back.pose.square == sim.truth(8).square
+    for k, r in enumerate(results[2:7], start=2):
+        assert r.reason == "no_floor"  # a grey frame shows no chessboard
+        if r.pose.status == PoseStatus.PREDICTED:
+            # a prediction says how far off it may be, and is no further off than that
+            assert r.sigma_xy_m is not None and r.sigma_theta_deg is not None
+            assert error_mm(r.pose, k) <= 1000 * 2 * max(r.sigma_xy_m)
+    # back on the floor: the same square, whether the motion bound or a marker settled it
+    assert back.pose.status in (PoseStatus.MEASURED, PoseStatus.TRACKED)
+    assert back.pose.anchored and back.pose.square == sim.truth(8).square
+    assert error_mm(back.pose, 8) < 1.0
     assert len(localizer.revised_poses()) == 9
-
-
-def test_square_colour_catches_a_wrong_jump(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A prediction 0.6 squares off rounds to the neighbouring square; the colour check puts it back."""
-    sim = drive()
-    s = sim.floor.square_size_m
-    monkeypatch.setattr(localizer_module, "detect_markers", lambda image, **kwargs: [])
-    outcomes = {}
-    for use_parity in (True, False):
-        localizer = Localizer(
-            sim.rig, sim.floor, config=LocalizerConfig(use_parity=use_parity, marker_every=1000)
-        )
-        localizer._anchored = True  # pretend a marker anchored the world earlier
-        track = []
-        for k in (3, 4):
-            truth = sim.truth(k)
-            track.append((truth.t, truth.x_m + 0.6 * s, truth.y_m, truth.theta_deg))
-        localizer._track = deque(track, maxlen=2)
-        result = localizer.process(frame(5), t=5 / sim.fps, frame=5)
-        outcomes[use_parity] = result.pose
-    truth = sim.truth(5)
-    assert outcomes[True].square == truth.square
-    assert error_mm(outcomes[True], 5) < 1.0
-    assert outcomes[False].square != truth.square  # without the check, the jump is wrong
 
 
 def test_unreadable_and_wrong_size_frames_get_a_row() -> None:

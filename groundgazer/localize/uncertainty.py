@@ -1,0 +1,103 @@
+"""One-sigma uncertainty of one frame's measurement, from the measurement itself.
+
+Two independent parts, both in lattice units (squares) at the crosshair:
+
+- the **local homography** (corners -> lattice): the corners' reprojection
+  residuals give the per-corner noise; the crosshair's leverage in the corner
+  layout (an affine least-squares fit: 1/N + d' S^-1 d, d = crosshair minus the
+  corners' centroid, S their scatter) says how much of it reaches the
+  crosshair.  The same fit gives the noise of the local grid direction, which is
+  the chessboard heading's error.
+- the **laser lines**: each arm's line-centre scatter and sample count give the
+  error of its offset at its centroid and of its direction; the offset error at
+  the crosshair adds the direction error times the distance along the arm;
+  intersecting two lines combines them through their normals.
+
+Line centres of neighbouring profiles are not independent (speckle, JPEG
+blocks and the laser's own width span several profiles) and a homography has
+more freedom than the affine model: the factors below were measured on the
+simulator presets so that |error| <= 2 sigma holds for about 95 % of frames
+(docs/localizer.md, "Uncertainty").  What one frame cannot see (print and
+calibration limits, small biases) is ``LocalizerConfig.sigma_floor_m`` /
+``sigma_floor_deg``, added in quadrature.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from groundgazer.camera import CameraModel
+from groundgazer.geometry import apply_homography
+from groundgazer.localize.corners import LatticeHomography, RefinedCorners
+from groundgazer.localize.crosshair import CrosshairFit, LineFit
+
+LINE_CORRELATION = 4.0  # profiles per independent line-centre sample
+HOMOGRAPHY_FACTOR = 1.5  # variance of a homography fit relative to the affine model
+
+
+def homography_uncertainty(
+    corners: RefinedCorners,
+    homography: LatticeHomography,
+    camera: CameraModel,
+    point_lattice: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """(2x2 covariance of ``point_lattice`` mapped through the fit, squares^2; one-sigma
+    error of the local grid direction, rad), from the inlier corners' residuals."""
+    lattice = np.asarray(corners.lattice, dtype=np.float64)
+    n = len(lattice)
+    dof = 2 * n - 8
+    if n < 5 or dof <= 0:
+        return np.eye(2) * 1e-4, 1e-2
+    # per-coordinate pixel noise from the RMS of the 2-D residuals, corrected for the 8 parameters
+    sigma_px2 = n * homography.residual_px**2 / dof
+    point = np.asarray(point_lattice, dtype=np.float64).reshape(2)
+    H = homography.H_normalized_lattice
+    probe = camera.distort_normalized(
+        apply_homography(H, np.array([point, point + (1e-3, 0.0), point + (0.0, 1e-3)]))
+    )
+    J = np.column_stack([probe[1] - probe[0], probe[2] - probe[0]]) / 1e-3  # px per square
+    if not np.isfinite(J).all() or abs(np.linalg.det(J)) < 1e-9:
+        return np.eye(2) * 1e-4, 1e-2
+    J_inv = np.linalg.inv(J)
+    noise = sigma_px2 * (J_inv @ J_inv.T)  # per-corner noise in squares^2 near the crosshair
+    centred = lattice - lattice.mean(axis=0)
+    S = centred.T @ centred
+    if abs(np.linalg.det(S)) < 1e-9:
+        return np.eye(2) * 1e-4, 1e-2
+    S_inv = np.linalg.inv(S)
+    d = point - lattice.mean(axis=0)
+    leverage = 1.0 / n + float(d @ S_inv @ d)
+    cov = HOMOGRAPHY_FACTOR * leverage * noise
+    # rotation of an affine fit x = A l + b: (dA10 - dA01) / 2, var(A_ij) = sigma^2 (S^-1)_jj
+    scalar = 0.5 * float(np.trace(noise))
+    sigma_rot = float(np.sqrt(HOMOGRAPHY_FACTOR * scalar * (S_inv[0, 0] + S_inv[1, 1]) / 4.0))
+    return cov, sigma_rot
+
+
+def crosshair_covariance(fit: CrosshairFit) -> np.ndarray:
+    """2x2 covariance (squares^2) of the intersection of the two arm lines."""
+    arms = (fit.arm_x, fit.arm_y)
+    angle_sigmas = [_angle_sigma(a) for a in arms]
+    information = np.zeros((2, 2))
+    for k, arm in enumerate(arms):
+        angle_sigma = angle_sigmas[k]
+        if not np.isfinite(angle_sigma):  # direction fixed by the other arm (fit_line_along)
+            angle_sigma = angle_sigmas[1 - k]
+        if not np.isfinite(angle_sigma):
+            angle_sigma = 0.01
+        along = float((fit.centre_lattice - arm.point) @ arm.direction)
+        offset_var = arm.sigma**2 * LINE_CORRELATION / max(arm.used, 1) + (along * angle_sigma) ** 2
+        normal = np.array([-arm.direction[1], arm.direction[0]])
+        information += np.outer(normal, normal) / max(offset_var, 1e-18)
+    if abs(np.linalg.det(information)) < 1e-30:
+        return np.eye(2) * 1e-4
+    return np.linalg.inv(information)
+
+
+def laser_heading_sigma_deg(fit: CrosshairFit) -> float:
+    """One-sigma error of the laser heading, with the profiles' correlation."""
+    return float(fit.heading_sigma_deg * np.sqrt(LINE_CORRELATION))
+
+
+def _angle_sigma(arm: LineFit) -> float:
+    return float(arm.angle_sigma_rad * np.sqrt(LINE_CORRELATION))
