@@ -279,8 +279,20 @@ class ServerThread:
         self.thread.join(timeout=30)
 
 
-def fake_app(data_dir, *, anchor_at: int | None = None, delay_s: float = 0.0, **settings):
-    """``create_app`` with the fake localizer and sources, viser off, a fast flush interval."""
+def fake_app(
+    data_dir,
+    *,
+    anchor_at: int | None = None,
+    delay_s: float = 0.0,
+    localizer_factory=None,
+    source_factory=fake_source_factory,
+    **settings,
+):
+    """``create_app`` with the fake localizer and sources, viser off, a fast flush interval.
+
+    ``localizer_factory`` replaces ``FakeLocalizer.factory(anchor_at=, delay_s=)``,
+    ``source_factory`` the fake sources (tests that add a source of their own).
+    """
     from server.app import create_app
     from server.settings import Settings
 
@@ -288,9 +300,20 @@ def fake_app(data_dir, *, anchor_at: int | None = None, delay_s: float = 0.0, **
     settings.setdefault("pose_flush_interval_s", 0.05)
     return create_app(
         Settings(data_dir=data_dir, **settings),
-        localizer_factory=FakeLocalizer.factory(anchor_at=anchor_at, delay_s=delay_s),
-        source_factory=fake_source_factory,
+        localizer_factory=localizer_factory
+        or FakeLocalizer.factory(anchor_at=anchor_at, delay_s=delay_s),
+        source_factory=source_factory,
     )
+
+
+def wait_until(check, *, timeout_s: float = 20.0, what: str = "condition", poll_s: float = 0.05):
+    """Call ``check()`` until it returns something truthy; that value (AssertionError after ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    while not (value := check()):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(poll_s)
+    return value
 
 
 def wait_for_status(

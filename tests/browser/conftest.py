@@ -22,7 +22,6 @@ settings' ``default_rig`` / ``default_floor`` are set, so a run needs only a sou
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,14 +117,9 @@ class LiveServer:
         self, check: Callable[[], Any], *, timeout_s: float = 30.0, what: str = "condition"
     ) -> Any:
         """Poll ``check()`` until it returns something truthy; that value (fails after ``timeout_s``)."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            value = check()
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-            time.sleep(0.1)
+        from server.testing import wait_until
+
+        return wait_until(check, timeout_s=timeout_s, what=what, poll_s=0.1)
 
     def stored_poses(self, run_id: int, *, timeout_s: float = 30.0) -> list[dict]:
         """The pose rows of an ended run, once all are written (the recorder flushes in batches)."""

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from groundgazer.floor import default_floor, save_floor
+from groundgazer.floor import default_floor
 from groundgazer.poses import Pose, PoseStatus
-from groundgazer.rig import save_rig
 from server.testing import small_rig
+from tests.server.seeding import store_finished_run
 
 pytestmark = pytest.mark.browser
 
@@ -41,36 +41,19 @@ def long_drive(n: int, *, seed: int = 7) -> list[Pose]:
 
 
 def insert_finished_run(server, poses: list[Pose]) -> int:
-    from sqlmodel import Session
+    from server.models import utc_now
 
-    from server import crud
-    from server.models import RunStatus, utc_now
-
-    with Session(server.engine) as session:
-        run = crud.create_run(
-            session,
-            source="recorded-drive.mp4",
-            name="three hours",
-            status=RunStatus.FINISHED,
-            source_fps=FPS,
-        )
-        for start in range(0, len(poses), 20_000):
-            crud.insert_poses(session, run_id=run.id, poses=poses[start : start + 20_000])
-        crud.update_run(
-            session,
-            run_id=run.id,
-            frames=len(poses),
-            poses=sum(p.has_pose for p in poses),
-            stopped_at=utc_now(),
-            rig_path=f"runs/{run.id}/rig.yaml",
-            floor_path=f"runs/{run.id}/floor.yaml",
-        )
-        run_id = int(run.id)
-    run_dir = server.settings.run_dir(run_id)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_rig(small_rig(), run_dir / "rig.yaml")
-    save_floor(default_floor(), run_dir / "floor.yaml")
-    return run_id
+    return store_finished_run(
+        server.settings,
+        server.engine,
+        rig=small_rig(),
+        floor=default_floor(),
+        poses=poses,
+        source="recorded-drive.mp4",
+        name="three hours",
+        source_fps=FPS,
+        stopped_at=utc_now(),
+    )
 
 
 LONG_TASKS = """

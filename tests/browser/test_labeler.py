@@ -14,19 +14,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
-from sqlmodel import Session
 
-from groundgazer.floor import save_floor
-from groundgazer.poses import Pose, PoseStatus
-from groundgazer.rig import save_rig
 from groundgazer.sim import Simulator, preset
 from groundgazer.views import ViewMap
 from labeler.synthetic import Clicks, true_clicks
-from server import crud
-from server.models import FrameRecord, RunStatus
+from tests.server.seeding import estimate_from, store_finished_run
 
 pytestmark = pytest.mark.browser
 
@@ -38,60 +32,17 @@ NAME = "Ana Tester"
 def seed_sim_run(server) -> tuple[int, Simulator]:
     """A finished run whose kept frames are rendered by the simulator; poses = truth + ESTIMATE_ERROR."""
     sim = Simulator(preset("paper"), seed=5, frames=max(KEPT) + 1)
-    settings = server.settings
-    with Session(server.engine) as session:
-        run = crud.create_run(
-            session, source="sim", name="labeler session", status=RunStatus.FINISHED
-        )
-        run_id = int(run.id)
-        run_dir = settings.run_dir(run_id)
-        (run_dir / "frames").mkdir(parents=True)
-        save_rig(sim.rig, run_dir / "rig.yaml")
-        save_floor(sim.floor, run_dir / "floor.yaml")
-        crud.update_run(
-            session,
-            run_id=run_id,
-            rig_path=f"runs/{run_id}/rig.yaml",
-            floor_path=f"runs/{run_id}/floor.yaml",
-        )
-        dx, dy, dtheta = ESTIMATE_ERROR
-        poses = []
-        for k in range(len(sim)):
-            p = sim.truth(k)
-            poses.append(
-                Pose(
-                    k,
-                    p.t,
-                    p.x_m + dx,
-                    p.y_m + dy,
-                    p.theta_deg + dtheta,
-                    PoseStatus.MEASURED,
-                    True,
-                    p.square,
-                )
-            )
-        crud.insert_poses(session, run_id=run_id, poses=poses)
-        records = []
-        for k in KEPT:
-            relative = Path("runs") / str(run_id) / "frames" / f"{k:06d}.jpg"
-            ok, jpeg = cv2.imencode(".jpg", sim.render(k), [cv2.IMWRITE_JPEG_QUALITY, 92])
-            assert ok
-            (settings.data_dir / relative).write_bytes(jpeg.tobytes())
-            records.append(
-                FrameRecord(
-                    run_id=run_id,
-                    frame=k,
-                    t=k / sim.fps,
-                    width=sim.camera.width,
-                    height=sim.camera.height,
-                    path=str(relative),
-                    reason="every_n",
-                )
-            )
-        crud.add_frame_records(session, records=records)
-        crud.update_run(
-            session, run_id=run_id, frames=len(sim), poses=len(sim), kept_frames=len(KEPT)
-        )
+    run_id = store_finished_run(
+        server.settings,
+        server.engine,
+        rig=sim.rig,
+        floor=sim.floor,
+        poses=[estimate_from(sim.truth(k), ESTIMATE_ERROR) for k in range(len(sim))],
+        kept={k: sim.render(k) for k in KEPT},
+        source="sim",
+        name="labeler session",
+        jpeg_quality=92,
+    )
     for view in (
         "undistorted",
         "topdown",

@@ -1,3 +1,5 @@
+"""Labels over HTTP: clicks to a pose, validation, versions, the token (fixtures: tests/server/conftest.py)."""
+
 from __future__ import annotations
 
 import csv
@@ -10,9 +12,7 @@ from sqlmodel import Session, select
 
 from groundgazer.views import ViewMap
 from server.label_models import Label
-from tests.server.test_labels_common import ESTIMATE_ERROR, SeededRun, seed_run
-
-pytest_plugins = ["tests.server.test_labels_common"]  # fixtures: client, make_client, seeded
+from tests.server.seeding import ESTIMATE_ERROR, SeededRun, seed_run
 
 
 def post_label(client, seeded: SeededRun, frame: int, annotator: str, **kwargs):

@@ -14,17 +14,10 @@ from starlette.websockets import WebSocketDisconnect
 
 from groundgazer.geometry import SE2, wrap_deg
 from groundgazer.poses import CSV_COLUMNS
-from server.app import create_app
 from server.live import LiveHub
-from server.settings import Settings
-from server.testing import FakeLocalizer, ServerThread, fake_source_factory, write_rig_and_floor
+from server.testing import FakeLocalizer, ServerThread, fake_app
 
 POSE_FIELDS = CSV_COLUMNS  # the CSV fields every streamed pose carries
-
-
-@pytest.fixture
-def rig_floor(tmp_path):
-    return write_rig_and_floor(tmp_path / "inputs")
 
 
 class AnchorsOnItsNthFrame(FakeLocalizer):
@@ -40,18 +33,6 @@ class AnchorsOnItsNthFrame(FakeLocalizer):
         if self.calls == self.n - 1:
             self.anchor_at = frame
         return super().process(image, t=t, frame=frame)
-
-
-def make_app(tmp_path, *, localizer_factory=None, **kwargs):
-    anchor_at = kwargs.pop("anchor_at", None)
-    settings = Settings(
-        data_dir=tmp_path / "data", viser_enabled=False, pose_flush_interval_s=0.05, **kwargs
-    )
-    return create_app(
-        settings,
-        localizer_factory=localizer_factory or FakeLocalizer.factory(anchor_at=anchor_at),
-        source_factory=fake_source_factory,
-    )
 
 
 def start(client, source, rig_floor) -> int:
@@ -74,7 +55,7 @@ def apply_reanchor(pose: dict, correction: SE2) -> dict:
 
 def test_every_streamed_pose_is_in_the_history_with_the_same_values(tmp_path, rig_floor):
     # The 16th frame the localizer handles anchors (its number is >= 15; frames may be dropped).
-    app = make_app(tmp_path, localizer_factory=AnchorsOnItsNthFrame.factory(n=16))
+    app = fake_app(tmp_path / "data", localizer_factory=AnchorsOnItsNthFrame.factory(n=16))
     with TestClient(app) as client:
         streamed, reanchor = [], None
         # Listening before the run starts (no run yet: the stream follows the next one) sees it all.
@@ -115,7 +96,7 @@ def test_every_streamed_pose_is_in_the_history_with_the_same_values(tmp_path, ri
 
 
 def test_without_run_the_stream_follows_the_newest_running_run(tmp_path, rig_floor):
-    with TestClient(make_app(tmp_path)) as client:
+    with TestClient(fake_app(tmp_path / "data")) as client:
         old = start(client, "fake:3", rig_floor)
         newest = start(client, "fakelive:0:100", rig_floor)
         with client.websocket_connect("/ws/poses") as ws:
@@ -129,7 +110,7 @@ def test_without_run_the_stream_follows_the_newest_running_run(tmp_path, rig_flo
 
 def test_unknown_run_stream_is_refused(tmp_path):
     with (
-        TestClient(make_app(tmp_path)) as client,
+        TestClient(fake_app(tmp_path / "data")) as client,
         pytest.raises(WebSocketDisconnect) as refused,
         client.websocket_connect("/ws/poses?run=99") as ws,
     ):
@@ -188,7 +169,7 @@ def _stalled_websocket(port: int, path: str) -> socket.socket:
 def test_a_stalled_websocket_client_does_not_slow_a_fast_one(tmp_path, rig_floor):
     from websockets.sync.client import connect
 
-    app = make_app(tmp_path, ws_queue_size=64)
+    app = fake_app(tmp_path / "data", ws_queue_size=64)
     server = ServerThread(app)
     with server as url:
         import httpx

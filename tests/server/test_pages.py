@@ -2,42 +2,22 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 from fastapi.testclient import TestClient
 
 from groundgazer.floor import default_floor
-from server.app import create_app
-from server.settings import Settings
-from server.testing import FakeLocalizer, fake_source_factory, free_port, write_rig_and_floor
-
-
-@pytest.fixture
-def rig_floor(tmp_path):
-    return write_rig_and_floor(tmp_path / "inputs")
+from server.testing import fake_app, free_port, wait_for_status
 
 
 def make_client(tmp_path, **settings) -> TestClient:
-    settings.setdefault("viser_enabled", False)
-    app = create_app(
-        Settings(data_dir=tmp_path / "data", pose_flush_interval_s=0.05, **settings),
-        localizer_factory=FakeLocalizer.factory(),
-        source_factory=fake_source_factory,
-    )
-    return TestClient(app)
+    return TestClient(fake_app(tmp_path / "data", **settings))
 
 
 def finished_run(client, rig_floor) -> int:
     rig, floor = rig_floor
     response = client.post("/api/runs", json={"source": "fake:5", "rig": rig, "floor": floor})
     assert response.status_code == 201, response.text
-    run_id = response.json()["id"]
-    deadline = time.monotonic() + 20
-    while client.get(f"/api/runs/{run_id}").json()["status"] == "running":
-        assert time.monotonic() < deadline, "the fake run did not finish"
-        time.sleep(0.05)
-    return run_id
+    return wait_for_status(client, response.json()["id"])["id"]
 
 
 def test_dashboard_is_served_at_the_root_with_its_modules(tmp_path):

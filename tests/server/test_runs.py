@@ -13,17 +13,12 @@ from server.app import create_app
 from server.settings import Settings
 from server.testing import (
     FAKE_CORRECTION,
-    FakeLocalizer,
     FakeSource,
+    fake_app,
     fake_pose,
     fake_source_factory,
-    write_rig_and_floor,
+    wait_for_status,
 )
-
-
-@pytest.fixture
-def rig_floor(tmp_path):
-    return write_rig_and_floor(tmp_path / "inputs")
 
 
 class BurstThenIdleSource(FakeSource):
@@ -44,14 +39,9 @@ def source_factory(spec: str, **kwargs):
     return fake_source_factory(spec, **kwargs)
 
 
-def make_client(tmp_path, *, anchor_at=None, delay_s=0.0, **settings) -> TestClient:
-    settings.setdefault("viser_enabled", False)
-    app = create_app(
-        Settings(data_dir=tmp_path / "data", pose_flush_interval_s=0.05, **settings),
-        localizer_factory=FakeLocalizer.factory(anchor_at=anchor_at, delay_s=delay_s),
-        source_factory=source_factory,
-    )
-    return TestClient(app)
+def make_client(tmp_path, **settings) -> TestClient:
+    """The fake app (``server.testing.fake_app``) with the ``burst:`` source as well."""
+    return TestClient(fake_app(tmp_path / "data", source_factory=source_factory, **settings))
 
 
 def wait_until(read, done, *, timeout=60.0, what="the condition"):
@@ -64,16 +54,6 @@ def wait_until(read, done, *, timeout=60.0, what="the condition"):
         if time.monotonic() > deadline:
             raise AssertionError(f"{what} not reached after {timeout} s: {value}")
         time.sleep(0.05)
-
-
-def wait_status(client, run_id, statuses=("finished", "stopped", "failed"), timeout=20.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        run = client.get(f"/api/runs/{run_id}").json()
-        if run["status"] in statuses:
-            return run
-        time.sleep(0.05)
-    raise AssertionError(f"run {run_id} still {run['status']} after {timeout} s")
 
 
 def start(client, source, rig_floor, **extra):
@@ -89,7 +69,7 @@ def test_recorded_run_stores_one_pose_per_frame_and_finishes(tmp_path, rig_floor
     with make_client(tmp_path) as client:
         run = start(client, "fake:25:unreadable=4", rig_floor, name="bench drive")
         assert run["status"] == "running" and run["name"] == "bench drive"
-        done = wait_status(client, run["id"])
+        done = wait_for_status(client, run["id"])
         assert done["status"] == "finished"
         assert (done["frames"], done["poses"], done["unreadable"]) == (25, 24, 1)
 
@@ -115,7 +95,7 @@ def test_recorded_run_stores_one_pose_per_frame_and_finishes(tmp_path, rig_floor
 def test_pose_paging_and_time_ranges(tmp_path, rig_floor):
     with make_client(tmp_path) as client:
         run = start(client, "fake:50", rig_floor)
-        wait_status(client, run["id"])
+        wait_for_status(client, run["id"])
         url = f"/api/runs/{run['id']}/poses"
         window = client.get(url, params={"start": 1.0, "end": 2.0}).json()  # t = k / 10
         assert [p["frame"] for p in window["data"]] == list(range(10, 21))
@@ -140,7 +120,7 @@ def test_pose_paging_and_time_ranges(tmp_path, rig_floor):
 def test_malformed_pose_queries_are_refused_with_a_reason(tmp_path, rig_floor, params, code):
     with make_client(tmp_path) as client:
         run = start(client, "fake:3", rig_floor)
-        wait_status(client, run["id"])
+        wait_for_status(client, run["id"])
         response = client.get(f"/api/runs/{run['id']}/poses", params=params)
         assert response.status_code == code
         assert response.json()["detail"]
@@ -168,7 +148,7 @@ def test_unknown_run_is_404_everywhere(tmp_path):
 def test_anchor_correction_revises_earlier_poses_and_is_announced(tmp_path, rig_floor):
     with make_client(tmp_path, anchor_at=5) as client:
         run = start(client, "fake:12", rig_floor)
-        done = wait_status(client, run["id"])
+        done = wait_for_status(client, run["id"])
         assert done["anchored_at_frame"] == 5
         poses = client.get(f"/api/runs/{run['id']}/poses").json()["data"]
         assert all(p["anchored"] for p in poses)
@@ -238,7 +218,7 @@ def test_live_run_reports_stats_and_counts_drops(tmp_path, rig_floor):
 def test_crud_functions_work_without_http(tmp_path, rig_floor):
     with make_client(tmp_path) as client:
         run = start(client, "fake:30", rig_floor)
-        wait_status(client, run["id"])
+        wait_for_status(client, run["id"])
         engine = client.app.state.engine
         from sqlmodel import Session
 
@@ -309,7 +289,7 @@ def test_an_image_folder_is_processed_frame_by_frame_and_finishes(tmp_path, rig_
     with make_client(tmp_path) as client:
         run = start(client, str(folder), rig_floor)
         assert run["name"] == "frames" and "6 images" in run["description"]
-        done = wait_status(client, run["id"])
+        done = wait_for_status(client, run["id"])
         assert (done["status"], done["frames"], done["unreadable"], done["dropped"]) == (
             "finished",
             6,

@@ -1,3 +1,5 @@
+"""The score of a run: its labels against its estimates (fixtures: tests/server/conftest.py)."""
+
 from __future__ import annotations
 
 import csv
@@ -5,9 +7,7 @@ import io
 
 import pytest
 
-from tests.server.test_labels_common import ESTIMATE_ERROR, SeededRun
-
-pytest_plugins = ["tests.server.test_labels_common"]  # fixtures: client, make_client, seeded
+from tests.server.seeding import ESTIMATE_ERROR, SeededRun
 
 
 def label(client, seeded: SeededRun, frame: int, annotator: str, *, nudge_px: float = 0.0) -> dict:

@@ -6,7 +6,7 @@ import pytest
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from server.testing import fake_app, fake_image, wait_for_status, write_rig_and_floor
+from server.testing import fake_app, fake_image, wait_for_status
 
 TOKEN = "s3cret-token"
 
@@ -18,8 +18,8 @@ def client(tmp_path):
 
 
 @pytest.fixture
-def run_body(tmp_path):
-    rig, floor = write_rig_and_floor(tmp_path / "inputs")
+def run_body(rig_floor):
+    rig, floor = rig_floor
     return {"source": "fake:5", "rig": rig, "floor": floor}
 
 
@@ -59,8 +59,8 @@ def test_reads_stay_open_and_writes_need_the_token(client, run_body):
     assert client.delete(f"/api/runs/{run_id}", headers=auth()).status_code == 204
 
 
-def test_push_websocket_needs_the_token(client, tmp_path):
-    rig, floor = write_rig_and_floor(tmp_path / "inputs")
+def test_push_websocket_needs_the_token(client, rig_floor):
+    rig, floor = rig_floor
     run_id = client.post(
         "/api/runs", json={"source": "push", "rig": rig, "floor": floor}, headers=auth()
     ).json()["id"]

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import socket
-
 import numpy as np
 import pytest
 
@@ -11,6 +9,7 @@ from groundgazer.camera import CameraModel
 from groundgazer.floor import FloorMap, Marker, default_floor
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Mount, Rig
+from server.testing import fake_app, free_port, wait_until
 from server.viser import (
     FLOOR_RGB,
     STATUS_RGB,
@@ -24,12 +23,6 @@ from server.viser import (
 )
 
 viser = pytest.importorskip("viser")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
@@ -244,33 +237,12 @@ def test_follower_follows_the_newest_running_run_then_replays_a_finished_one(vis
     assert follower.time_slider.max == pytest.approx(1.1)
 
 
-def wait_until(check, *, timeout_s: float = 20.0, what: str = "condition"):
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while not (value := check()):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
-    return value
-
-
-def test_the_apps_viser_view_follows_a_live_run_and_its_re_anchored_history(tmp_path):
+def test_the_apps_viser_view_follows_a_live_run_and_its_re_anchored_history(tmp_path, rig_floor):
     from fastapi.testclient import TestClient
 
-    from server.app import create_app
-    from server.settings import Settings
-    from server.testing import FakeLocalizer, fake_source_factory, write_rig_and_floor
-
-    rig, floor = write_rig_and_floor(tmp_path / "inputs")
-    settings = Settings(
-        data_dir=tmp_path / "data", viser_port=free_port(), pose_flush_interval_s=0.05
-    )
-    app = create_app(
-        settings,
-        localizer_factory=FakeLocalizer.factory(anchor_at=5),
-        source_factory=fake_source_factory,
-    )
+    rig, floor = rig_floor
+    app = fake_app(tmp_path / "data", anchor_at=5, viser_enabled=True, viser_port=free_port())
+    settings = app.state.settings
     with TestClient(app) as client:
         handle = app.state.viser
         assert handle is not None and handle.port == settings.viser_port
