@@ -2,6 +2,8 @@
 // the annotators' agreement, the error figures and the worst frames (linked back to the labeler).
 // Data: GET /api/runs/{id}/score (documented in docs/labeling.md).
 
+import { detailText, request } from "./js/api.js";
+
 const $ = (id) => document.getElementById(id);
 const AXES = [["x", "x", "mm"], ["y", "y", "mm"], ["theta", "θ", "°"]];
 const STATS = ["bias", "mae", "p95", "p99", "max"];
@@ -9,16 +11,6 @@ const REFRESH_MS = 10000;
 
 let runId = null;
 let timer = null;
-
-async function getJson(path) {
-  try {
-    const response = await fetch(path, { headers: { Accept: "application/json" }, cache: "no-store" });
-    const data = await response.json().catch(() => null);
-    return { ok: response.ok, status: response.status, data };
-  } catch {
-    return { ok: false, status: 0, data: { detail: "The server cannot be reached." } };
-  }
-}
 
 function escapeHtml(text) {
   return String(text).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
@@ -94,10 +86,10 @@ let lastKey = "";
 
 async function refresh() {
   if (!runId) return;
-  const res = await getJson(`/api/runs/${runId}/score`);
+  const res = await request("GET", `/api/runs/${runId}/score`);
   if (!res.ok) {
     $("message").hidden = false;
-    $("message").textContent = (res.data && res.data.detail) || `Could not load the score (${res.status}).`;
+    $("message").textContent = detailText(res.data, `Could not load the score (${res.status}).`);
     return;
   }
   $("message").hidden = true;
@@ -112,7 +104,7 @@ async function refresh() {
 }
 
 async function loadRuns(preferred) {
-  const res = await getJson("/api/runs?limit=200");
+  const res = await request("GET", "/api/runs?limit=200");
   const runs = (res.ok && res.data && res.data.data) || [];
   const select = $("run-select");
   if (!runs.length) {

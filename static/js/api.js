@@ -1,12 +1,23 @@
-// HTTP helpers for the GroundGazer API: JSON in and out, errors carry the server's `detail`.
+// The one HTTP helper of every page (dashboard, labeler, score page): JSON in and out, the access
+// token on requests that change something, the server's `detail` as the reason of an error.
+//
+// One request, two ways to take its outcome:
+// - `request(method, path, body, { signal, headers })` resolves `{ ok, status, data }` and never
+//   throws for an HTTP error or an unreachable server (`status` 0, `data.detail` says so): for
+//   pages that show the reason and carry on (labeler, score page).
+// - `api.get(path)` / `api.post(path, body)` resolve the parsed body and throw an `ApiError`
+//   (status, message = the reason) otherwise (dashboard).
+// An aborted request (`signal`) rejects with its AbortError either way.
 
-const TOKEN_KEY = "groundgazer.apiToken";
+export const TOKEN_KEY = "groundgazer.apiToken";
+const UNREACHABLE = "The server cannot be reached.";
 
 export class ApiError extends Error {
-  /** @param {number} status HTTP status (0: the server could not be reached) @param {string} message */
-  constructor(status, message) {
+  /** @param {number} status HTTP status (0: the server could not be reached) @param {string} message @param {any} data the error body */
+  constructor(status, message, data = null) {
     super(message);
     this.status = status;
+    this.data = data;
   }
 }
 
@@ -37,32 +48,38 @@ export function detailText(body, fallback) {
   return fallback;
 }
 
-async function request(method, path, body, { signal } = {}) {
-  const headers = { Accept: "application/json" };
-  if (body !== undefined) headers["Content-Type"] = "application/json";
+/** One JSON request; resolves `{ ok, status, statusText, data }` (data: the parsed body or null). */
+export async function request(method, path, body, { signal, headers = {} } = {}) {
+  const sent = { Accept: "application/json", ...headers };
+  if (body !== undefined) sent["Content-Type"] = "application/json";
   const token = getToken();
-  if (token && method !== "GET") headers.Authorization = `Bearer ${token}`;
+  if (token && method !== "GET") sent.Authorization = `Bearer ${token}`;
   let response;
   try {
-    response = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body), signal, cache: "no-store" });
+    response = await fetch(path, { method, headers: sent, body: body === undefined ? undefined : JSON.stringify(body), signal, cache: "no-store" });
   } catch (err) {
     if (err && err.name === "AbortError") throw err;
-    throw new ApiError(0, "The server cannot be reached.");
+    return { ok: false, status: 0, statusText: "", data: { detail: UNREACHABLE } };
   }
   const text = await response.text();
-  let parsed = null;
+  let data = null;
   if (text) {
-    try { parsed = JSON.parse(text); } catch { parsed = null; }
+    try { data = JSON.parse(text); } catch { data = null; }
   }
-  if (!response.ok) {
-    throw new ApiError(response.status, detailText(parsed, `${response.status} ${response.statusText || "error"}`));
+  return { ok: response.ok, status: response.status, statusText: response.statusText, data };
+}
+
+async function requestOrThrow(method, path, body, options) {
+  const res = await request(method, path, body, options);
+  if (!res.ok) {
+    throw new ApiError(res.status, detailText(res.data, `${res.status} ${res.statusText || "error"}`), res.data);
   }
-  return parsed;
+  return res.data;
 }
 
 export const api = {
-  get: (path, opts) => request("GET", path, undefined, opts),
-  post: (path, body, opts) => request("POST", path, body ?? {}, opts),
+  get: (path, opts) => requestOrThrow("GET", path, undefined, opts),
+  post: (path, body, opts) => requestOrThrow("POST", path, body ?? {}, opts),
 };
 
 /** Fetch all pages of `/api/runs/{id}/poses` (by offset), calling `onPage(rows)` for each. */

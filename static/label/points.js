@@ -3,7 +3,7 @@
 // Clicks are kept in the shown view's pixels for drawing and in RAW-frame pixels (converted by the
 // server, exact) for storage, whatever view was shown.
 
-import { call, reason } from "./api.js";
+import { request as call, detailText as reason } from "../js/api.js";
 import { afterPointsChanged, handleAuth, showMessage, updatePanel } from "./panel.js";
 import { HIGH_ZOOM, POINTS, state } from "./state.js";
 

@@ -1,7 +1,7 @@
 // The labelling session against the API: runs, annotator, next frame, views, submit and reveal.
 // Blind mode: the estimate is never shown before submitting.
 
-import { call, reason } from "./api.js";
+import { request as call, detailText as reason } from "../js/api.js";
 import { handleAuth, setProgress, showMessage, updatePanel, afterPointsChanged } from "./panel.js";
 import { refreshViewCoords, resetPoints } from "./points.js";
 import { $, VIEWS, state } from "./state.js";

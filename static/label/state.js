@@ -17,7 +17,7 @@ export const VIEW_NAMES = { raw: "raw", undistorted: "undistorted", topdown: "to
 export const MAX_SCALE = 64; // screen px per image px
 export const HIGH_ZOOM = 4; // from here on arrows nudge by 0.1 px
 export const HIT_RADIUS = 10; // screen px
-export const TOKEN_KEY = "groundgazer.apiToken"; // shared with the dashboard
+export { TOKEN_KEY } from "../js/api.js"; // shared with the dashboard
 export const NAME_KEY = "groundgazer.annotator";
 
 export const $ = (id) => document.getElementById(id);
