@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+from pathlib import Path
 
+import matplotlib
 import numpy as np
 import pytest
 import yaml
@@ -12,6 +15,7 @@ from groundgazer.cli import main
 from groundgazer.errors import FloorMapError
 from groundgazer.floor import default_floor, load_floor
 from groundgazer.floormaker import make_floor
+from groundgazer.markers import marker_modules
 
 
 @pytest.mark.parametrize("kind", ["qr", "aruco"])
@@ -210,3 +214,129 @@ def test_made_floor_localizes_like_the_default_floor(tmp_path):
     assert made_wrong == 0 and default_wrong == 0
     assert made_errors.mean() <= max(1.5 * default_errors.mean(), default_errors.mean() + 0.1)
     assert made_errors.max() < 2.0
+
+
+# --------------------------------------------------------------------------- golden output of `floor make`
+# The bytes `floor make` writes, pinned so that refactoring the marker code cannot change a printed
+# sheet or a floor.yaml unnoticed.  Made by `_floor_make_digests` (below) on commit 913a73e, before the
+# marker package existed.  The sheets' bytes also depend on matplotlib (its version is in the PDF and
+# PNG metadata, and it rasterises the text), so they are compared only under the version that made
+# them; the floor.yaml and the marker module grids do not depend on matplotlib and are always compared.
+# After a deliberate change (or a matplotlib upgrade) print the new values with
+#   .venv/bin/python -c "from tests.groundgazer.test_floormaker import print_golden; print_golden()"
+GOLDEN_MATPLOTLIB = "3.11.2"
+FLOOR_MAKE_CASES = {
+    "qr": ["--columns", "6", "--rows", "4", "--square-mm", "100", "--dpi", "100"],
+    "aruco": [
+        "--kind",
+        "aruco",
+        "--columns",
+        "6",
+        "--rows",
+        "4",
+        "--square-mm",
+        "100",
+        "--marker-size-mm",
+        "50",
+        "--dpi",
+        "100",
+    ],
+    "aruco-5x5-every-1": [
+        "--kind",
+        "aruco",
+        "--dictionary",
+        "DICT_5X5_100",
+        "--columns",
+        "5",
+        "--rows",
+        "3",
+        "--square-mm",
+        "120",
+        "--marker-every",
+        "1",
+        "--even-color",
+        "white",
+        "--dpi",
+        "72",
+    ],
+}
+GOLDEN_FLOOR_MAKE: dict[str, dict[str, str]] = {
+    "qr": {
+        "floor.yaml": "e6a00434819ae5d7bc640feaa849aca144f927fac1ccf56ed646b71a9abfa24a",
+        "modules": "92b2e722ee4342f56e04cd98d7e65a30f89dc0ddb426869bb8541721207335cf",
+        "markers.pdf": "a464622e6b0992331b3fa22578ac4884109e8da91b73be0d2525f52793fc9780",
+        "page-001.png": "12a38aa22047ba53016894c6b687a8fc11cfe715c4f7b8da72b18dca304c8155",
+        "page-002.png": "3e7f5a76ee575a6bb5c2de65c57a6540979b6d9af382d216fdfd8c142e8939f1",
+        "page-003.png": "6367f4543539fc32095b672112e664dd1a45762c71a4a2d63dcee7fb8f14bc3c",
+    },
+    "aruco": {
+        "floor.yaml": "e62cde23a1c5561e66af30b2bf7e547b9d77d32c437d81a6f5913d5927b68cb4",
+        "modules": "1f37b0452f1780d7958331d9d92bde64720f47f6408b29dff74e1781d5830654",
+        "markers.pdf": "c1ce2cb4dbe840501f6f5d48570d9c365a1727f786dcc7e214f1f37487c823cd",
+        "page-001.png": "14791797d29b5bab0064763055fb5b51422b57bf06917b0cec968b1090a6b9cf",
+        "page-002.png": "94c75b6e6de968132d99d12027f98704488658735b3a6dc94a330a0a4e1732ca",
+    },
+    "aruco-5x5-every-1": {
+        "floor.yaml": "f1772706b722ff7513e8b5ad8e6c32c23070cfb257e10b7dddf8caa9199addb4",
+        "modules": "083aa7fd35def2092a9dcb721c1d834e77a9bc1e181d0fffa30fa202a700a503",
+        "markers.pdf": "d4a8a1edb218100a3a976fac0cb4827cd3d91abd21ea81a5e250ef14d08e4726",
+        "page-001.png": "1ee3a1fb76d8777b502e4cf0460fdc60f242a0ebb4175170099d5b27ba5eb6d2",
+        "page-002.png": "713d0f5cd950170e5974fa784aebbda04eb85de0806f14d69735e7358064869e",
+        "page-003.png": "caa45121ab6b9f785335a03e582ef90f0ff8752736cfda1df2aabed8cef371bb",
+    },
+}
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _floor_make_digests(out_dir: Path, extra: list[str]) -> dict[str, str]:
+    """sha256 of every file ``floor make`` writes with ``extra``, plus one over the marker module grids."""
+    floor_path, sheets = out_dir / "floor.yaml", out_dir / "sheets"
+    if main(["floor", "make", *extra, "-o", str(floor_path), "--sheets", str(sheets)]) != 0:
+        raise AssertionError(f"floor make {' '.join(extra)} failed")
+    digests = {"floor.yaml": _sha256(floor_path.read_bytes())}
+    grids = hashlib.sha256()
+    for marker in load_floor(floor_path).markers:
+        grid = marker_modules(marker)
+        grids.update(f"{marker.payload}:{grid.shape}".encode())
+        grids.update(np.packbits(grid).tobytes())
+    digests["modules"] = grids.hexdigest()
+    for path in sorted(sheets.iterdir()):
+        digests[path.name] = _sha256(path.read_bytes())
+    return digests
+
+
+def print_golden() -> None:  # pragma: no cover - a tool for updating GOLDEN_FLOOR_MAKE
+    import contextlib
+    import io
+    import os
+    import tempfile
+
+    os.environ["SOURCE_DATE_EPOCH"] = "0"
+    with tempfile.TemporaryDirectory() as tmp:
+        print(f"GOLDEN_MATPLOTLIB = {matplotlib.__version__!r}")
+        print("GOLDEN_FLOOR_MAKE = {")
+        for name, extra in FLOOR_MAKE_CASES.items():
+            (Path(tmp) / name).mkdir()
+            with contextlib.redirect_stdout(io.StringIO()):
+                digests = _floor_make_digests(Path(tmp) / name, extra)
+            print(f"    {name!r}: {digests!r},")
+        print("}")
+
+
+@pytest.mark.parametrize("case", sorted(FLOOR_MAKE_CASES))
+def test_floor_make_writes_the_golden_bytes(case, tmp_path, monkeypatch):
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "0")  # the PDF's creation date, else it is the clock
+    actual = _floor_make_digests(tmp_path, FLOOR_MAKE_CASES[case])
+    golden = GOLDEN_FLOOR_MAKE[case]
+    assert sorted(actual) == sorted(golden), "floor make wrote other files"
+    for name in ("floor.yaml", "modules"):
+        assert actual[name] == golden[name], f"{case}: {name} changed"
+    if matplotlib.__version__ != GOLDEN_MATPLOTLIB:
+        pytest.skip(
+            f"sheet bytes pinned under matplotlib {GOLDEN_MATPLOTLIB}, running {matplotlib.__version__}"
+        )
+    changed = [name for name in golden if actual[name] != golden[name]]
+    assert not changed, f"{case}: these sheet files changed: {changed}"
