@@ -38,7 +38,7 @@ from groundgazer.floor import FloorMap, default_floor  # noqa: E402
 from groundgazer.floormaker import make_floor  # noqa: E402
 from groundgazer.localize import LocalizerConfig, detect_markers, localize_frames  # noqa: E402
 from groundgazer.localize.regions import square_window  # noqa: E402
-from groundgazer.markers import aruco_dictionary  # noqa: E402
+from groundgazer.markers.aruco import aruco_dictionary  # noqa: E402
 from groundgazer.metrics import error_table  # noqa: E402
 from groundgazer.sim import Simulator, preset  # noqa: E402
 

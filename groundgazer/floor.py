@@ -12,31 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from groundgazer.errors import FloorMapError
+from groundgazer.markers import DEFAULT_KIND, KINDS, Marker, marker_kind
 from groundgazer.yamlio import FieldReader, read_yaml_mapping, write_yaml
 
-MARKER_KINDS = ("qr", "aruco")
 COLORS = ("blue", "white")
-
-
-@dataclass(frozen=True)
-class Marker:
-    """A global reference lying in one square.
-
-    ``up_deg`` is the world direction (CCW from +x) the marker's top edge faces;
-    ``size_m`` the printed edge length (default: 0.6 of a square); ``dictionary``
-    names the ArUco dictionary for ``kind: aruco`` (payload is then the id as text).
-    """
-
-    payload: str
-    kind: str
-    square: tuple[int, int]
-    up_deg: float = 90.0
-    size_m: float | None = None
-    dictionary: str | None = None
-
-    def center_m(self, square_size_m: float) -> np.ndarray:
-        """Marker centre in W (the centre of its square), metres, shape (2,)."""
-        return (np.asarray(self.square, dtype=np.float64) + 0.5) * square_size_m
 
 
 @dataclass(frozen=True)
@@ -100,9 +79,10 @@ def validate_floor(floor: FloorMap, *, where: str) -> None:
     seen_squares: dict[tuple[int, int], int] = {}
     for index, marker in enumerate(floor.markers):
         field_name = f"markers[{index}]"
-        if marker.kind not in MARKER_KINDS:
+        kind = KINDS.get(marker.kind)
+        if kind is None:
             raise FloorMapError(
-                f"{where}: {field_name}.kind: expected one of {', '.join(MARKER_KINDS)}, got {marker.kind!r}"
+                f"{where}: {field_name}.kind: expected one of {', '.join(KINDS)}, got {marker.kind!r}"
             )
         if not floor.contains_square(*marker.square):
             raise FloorMapError(
@@ -121,10 +101,9 @@ def validate_floor(floor: FloorMap, *, where: str) -> None:
             raise FloorMapError(
                 f"{where}: {field_name}.size_m: must be in (0, square_size_m], got {size!r}"
             )
-        if marker.kind == "aruco" and not marker.payload.isdigit():
-            raise FloorMapError(
-                f"{where}: {field_name}.payload: an aruco payload is the marker id as digits, got {marker.payload!r}"
-            )
+        problem = kind.check(marker)
+        if problem is not None:
+            raise FloorMapError(f"{where}: {field_name}.{problem.field}: {problem.reason}")
         seen_payloads[marker.payload] = index
         seen_squares[marker.square] = index
 
@@ -154,7 +133,7 @@ def floor_from_dict(data: dict, *, where: str = "floor.yaml") -> FloorMap:
         markers.append(
             Marker(
                 payload=payload,
-                kind=m.string("kind", "qr"),
+                kind=m.string("kind", DEFAULT_KIND),
                 square=(int(square[0]), int(square[1])),
                 up_deg=m.number("up_deg", 90.0),
                 size_m=m.number("size_m", None, positive=True) if m.has("size_m") else None,
@@ -218,13 +197,36 @@ def default_floor(
     rows: int = 18,
     square_size_m: float = 1.0 / 6.0,
     marker_every: int = 2,
-    kind: str = "qr",
+    kind: str = DEFAULT_KIND,
+    dictionary: str | None = None,
+    marker_size_m: float | None = None,
+    even_color: str = "blue",
 ) -> FloorMap:
-    """The paper-like floor: 16.67 cm squares, a marker (QR ``GG:i,j`` by default) on a white square
-    in every ``marker_every``-th column and row, top edge facing +y.  The layout is
-    ``groundgazer.floormaker.make_floor``'s, the one ``groundgazer floor make`` prints."""
-    from groundgazer.floormaker import make_floor  # floormaker builds on this module
+    """The floor ``groundgazer floor make`` lays out (``groundgazer.floormaker.make_floor`` checks its settings).
 
-    return make_floor(
-        columns=columns, rows=rows, square_m=square_size_m, marker_every=marker_every, kind=kind
+    Markers lie in every ``marker_every``-th row, on the white square of every
+    ``marker_every``-th column pair, top edge facing +y (``up_deg`` 90), with
+    the payloads their kind gives (``MarkerKind.lay_out``: QR ``GG:i,j``,
+    ArUco the ids 0, 1, 2, ... in layout order from ``dictionary``).  With the
+    default arguments: the paper-like floor, 24 x 18 squares of 16.67 cm, 108
+    QR codes of 10 cm.
+    """
+    white_parity = 1 if even_color == "blue" else 0
+    squares: list[tuple[int, int]] = []
+    taken: set[tuple[int, int]] = set()
+    for j in range(0, rows, marker_every):
+        for i in range(0, columns, marker_every):
+            column = i if (i + j) % 2 == white_parity else i + 1
+            if (
+                column < columns and (column, j) not in taken
+            ):  # marker_every 1: every white square once
+                squares.append((column, j))
+                taken.add((column, j))
+    markers = marker_kind(kind).lay_out(squares, dictionary=dictionary, size_m=marker_size_m)
+    return FloorMap(
+        square_size_m=square_size_m,
+        columns=columns,
+        rows=rows,
+        even_color=even_color,
+        markers=markers,
     )

@@ -1,18 +1,16 @@
-"""Making a floor map: a blue/white chessboard with markers on its white squares.
+"""Making a floor map for ``groundgazer floor make``: its settings checked, in the command line's terms.
 
-``make_floor`` lays markers out the way ``groundgazer.floor.default_floor``
-does (with the default arguments it returns exactly the default floor): in
-every ``marker_every``-th row, on the white square of every
-``marker_every``-th column pair, top edge facing +y (``up_deg`` 90).  QR
-payloads are ``GG:i,j``; ArUco payloads are the marker ids 0, 1, 2, ... in
-layout order.  Printable sheets are made by ``groundgazer.sheets``.
+The layout is ``groundgazer.floor.default_floor``'s (with the default
+arguments ``make_floor`` returns exactly the default floor); the payloads come
+from the marker kind (``groundgazer.markers``).  Printable sheets are made by
+``groundgazer.sheets``.
 """
 
 from __future__ import annotations
 
 from groundgazer.errors import FloorMapError
-from groundgazer.floor import COLORS, MARKER_KINDS, FloorMap, Marker
-from groundgazer.markers import DEFAULT_ARUCO_DICTIONARY, aruco_dictionary, marker_modules
+from groundgazer.floor import COLORS, FloorMap, default_floor
+from groundgazer.markers import DEFAULT_KIND, marker_kind
 
 
 def make_floor(
@@ -21,8 +19,8 @@ def make_floor(
     rows: int,
     square_m: float,
     marker_every: int = 2,
-    kind: str = "qr",
-    dictionary: str = DEFAULT_ARUCO_DICTIONARY,
+    kind: str = DEFAULT_KIND,
+    dictionary: str | None = None,
     marker_size_m: float | None = None,
     even_color: str = "blue",
 ) -> FloorMap:
@@ -30,7 +28,8 @@ def make_floor(
 
     ``square_m``: square edge (m).  ``marker_size_m``: printed marker edge,
     quiet zone included (default 0.6 of a square); it must fit inside a square.
-    ``dictionary`` is used for ``kind="aruco"`` only.
+    ``dictionary`` is used by kinds that have dictionaries (ArUco; None: the
+    kind's default).
     """
     _check(
         columns=columns,
@@ -44,45 +43,20 @@ def make_floor(
         raise FloorMapError(
             f"marker size: {marker_size_m * 1000:.1f} mm must be positive and fit in a {square_m * 1000:.1f} mm square"
         )
-    white_parity = 1 if even_color == "blue" else 0
-    squares: list[tuple[int, int]] = []
-    taken: set[tuple[int, int]] = set()
-    for j in range(0, rows, marker_every):
-        for i in range(0, columns, marker_every):
-            column = i if (i + j) % 2 == white_parity else i + 1
-            if (
-                column < columns and (column, j) not in taken
-            ):  # marker_every 1: every white square once
-                squares.append((column, j))
-                taken.add((column, j))
-    if kind == "aruco":
-        capacity = aruco_dictionary(dictionary).bytesList.shape[0]
-        if len(squares) > capacity:
-            raise FloorMapError(
-                f"{len(squares)} markers need ids 0..{len(squares) - 1} but {dictionary} holds only {capacity} "
-                "(use a larger dictionary, e.g. DICT_4X4_1000, or a larger --marker-every)"
-            )
-    markers = []
-    for index, (i, j) in enumerate(squares):
-        markers.append(
-            Marker(
-                payload=f"GG:{i},{j}" if kind == "qr" else str(index),
-                kind=kind,
-                square=(i, j),
-                up_deg=90.0,
-                size_m=marker_size_m,
-                dictionary=dictionary if kind == "aruco" else None,
-            )
-        )
-    floor = FloorMap(
-        square_size_m=square_m,
+    floor = default_floor(
         columns=columns,
         rows=rows,
+        square_size_m=square_m,
+        marker_every=marker_every,
+        kind=kind,
+        dictionary=dictionary,
+        marker_size_m=marker_size_m,
         even_color=even_color,
-        markers=tuple(markers),
     )
-    if markers:
-        marker_modules(markers[0])  # fails early (one line) if the payload cannot be encoded
+    if floor.markers:
+        marker_kind(kind).modules(
+            floor.markers[0]
+        )  # fails early (one line) if it cannot be printed
     return floor
 
 
@@ -99,7 +73,6 @@ def _check(
         raise FloorMapError(
             f"marker every: expected a positive number of squares, got {marker_every}"
         )
-    if kind not in MARKER_KINDS:
-        raise FloorMapError(f"kind: expected one of {', '.join(MARKER_KINDS)}, got {kind!r}")
+    marker_kind(kind)  # FloorMapError "kind: expected one of ..." for an unknown kind
     if even_color not in COLORS:
         raise FloorMapError(f"even color: expected one of {', '.join(COLORS)}, got {even_color!r}")

@@ -8,12 +8,12 @@ from pathlib import Path
 from groundgazer.errors import FloorMapError
 from groundgazer.floor import load_floor, save_floor
 from groundgazer.floormaker import make_floor
-from groundgazer.markers import DEFAULT_ARUCO_DICTIONARY
+from groundgazer.markers import DEFAULT_KIND, KINDS
 from groundgazer.sheets import write_sheets
 
 MAKE_EPILOG = """\
 Markers go on white squares, in every N-th row and column pair, with their top edge
-facing +y.  QR payloads are GG:i,j (the square); ArUco payloads are the ids 0, 1, ...
+facing +y.  {payloads}
 --sheets DIR writes DIR/markers.pdf (page 1: the floor plan; then the markers at their
 true size with square, payload, orientation, crop marks and a 100 mm scale bar) and one
 PNG per page at --dpi.  Print at 100 % (no fit to page) and check the scale bar.
@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "make",
         help="write floor.yaml (and marker sheets) for a chessboard floor",
         description="Write floor.yaml for a blue/white chessboard floor with markers, and printable marker sheets.",
-        epilog=MAKE_EPILOG,
+        epilog=MAKE_EPILOG.format(payloads="; ".join(kind.payload_help for kind in KINDS.values())),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     make.add_argument("--columns", type=int, required=True, metavar="C", help="squares along x")
@@ -47,13 +47,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="a marker in every N-th row and column pair (default 2)",
     )
     make.add_argument(
-        "--kind", choices=("qr", "aruco"), default="qr", help="marker kind (default qr)"
+        "--kind",
+        choices=tuple(KINDS),
+        default=DEFAULT_KIND,
+        help=f"marker kind (default {DEFAULT_KIND})",
+    )
+    defaults = ", ".join(
+        f"{kind.name}: default {kind.default_dictionary}"
+        for kind in KINDS.values()
+        if kind.default_dictionary
     )
     make.add_argument(
         "--dictionary",
-        default=DEFAULT_ARUCO_DICTIONARY,
+        default=None,
         metavar="DICT",
-        help=f"ArUco dictionary (default {DEFAULT_ARUCO_DICTIONARY})",
+        help=f"dictionary of the marker kind, for kinds that have one ({defaults})",
     )
     make.add_argument(
         "--marker-size-mm",

@@ -1,4 +1,9 @@
-"""Floor markers (QR via zxing-cpp, ArUco via cv2.aruco) -> payload, raw-pixel corners, square.
+"""The localizer's view of the floor markers: payload, raw-pixel corners, square.
+
+The marker kinds (``groundgazer.markers``: QR via zxing-cpp, ArUco via
+cv2.aruco) find markers in one gray image; this adapter builds that image
+(the frame's red channel, or a top-down window of it) and maps what they find
+back to raw pixels and to the floor's squares.
 
 QR codes seen through a strong fisheye rarely decode in the raw image; they
 do in a top-down view (the paper undistorts first, section "QR code detection
@@ -11,15 +16,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from functools import lru_cache
 
-import cv2
 import numpy as np
-import zxingcpp
 
-from groundgazer.cvcompat import ids1, quads
 from groundgazer.floor import FloorMap, Marker
 from groundgazer.localize.regions import FloorWindow
+from groundgazer.markers import DEFAULT_KIND, KINDS, marker_gray
 from groundgazer.rig import Rig
 
 log = logging.getLogger(__name__)
@@ -57,95 +59,37 @@ def detect_markers(
 ) -> list[MarkerDetection]:
     """Decode the floor's markers in ``image`` (BGR or gray).
 
-    With ``window`` (and ``rig``), the raw ``image`` is first sampled into that
-    top-down window and corners are mapped back to raw pixels; without, the
-    image is searched as given and corners are in its own pixels.
+    Every kind the floor holds is searched (the default kind on a floor
+    without markers), in the registry's order.  With ``window`` (and ``rig``),
+    the raw ``image`` is first sampled into that top-down window and corners
+    are mapped back to raw pixels; without, the image is searched as given and
+    corners are in its own pixels.
     """
     if window is not None and rig is None:
         raise ValueError("detect_markers: a window needs the rig that built it")
-    gray = _gray(image)
+    gray = marker_gray(image)
     view = window.sample(gray) if window is not None else gray
-    kinds = {m.kind for m in floor.markers}
-    found: list[tuple[str, str, np.ndarray]] = []
-    if "qr" in kinds or not kinds:
-        found += [(payload, "qr", corners) for payload, corners in decode_qr(view)]
-    for dictionary in sorted(
-        {m.dictionary or "DICT_4X4_250" for m in floor.markers if m.kind == "aruco"}
-    ):
-        found += _decode_aruco(view, dictionary)
+    present = {m.kind for m in floor.markers} or {DEFAULT_KIND}
     by_payload = floor.marker_by_payload()
     detections = []
-    for payload, kind, corners_view in found:
-        if window is not None and rig is not None:
-            corners_px = rig.pixels_from_robot(window.robot_from_window(corners_view))
-        else:
-            corners_px = corners_view
-        if not np.isfinite(corners_px).all():
+    for name, kind in KINDS.items():
+        if name not in present:
             continue
-        marker = by_payload.get(payload)
-        if marker is not None and marker.kind != kind:
-            marker = None
-        detections.append(
-            MarkerDetection(payload, kind, corners_px, marker.square if marker else None, marker)
-        )
+        for payload, corners_view in kind.detect(
+            view, [m for m in floor.markers if m.kind == name]
+        ):
+            if window is not None and rig is not None:
+                corners_px = rig.pixels_from_robot(window.robot_from_window(corners_view))
+            else:
+                corners_px = corners_view
+            if not np.isfinite(corners_px).all():
+                continue
+            marker = by_payload.get(payload)
+            if marker is not None and marker.kind != name:
+                marker = None
+            detections.append(
+                MarkerDetection(
+                    payload, name, corners_px, marker.square if marker else None, marker
+                )
+            )
     return detections
-
-
-def _gray(image: np.ndarray) -> np.ndarray:
-    if image.ndim == 2:
-        return image
-    # Red: the least touched by the green laser, and QR ink vs white paper is as strong as in gray.
-    return cv2.extractChannel(image, 2)
-
-
-def decode_qr(image: np.ndarray) -> list[tuple[str, np.ndarray]]:
-    """Decode every QR code in ``image`` (BGR or gray uint8) with the localizer's zxing-cpp settings.
-
-    Returns ``(payload, corners_px)`` per valid code; ``corners_px`` (4,2) are
-    the image's own pixels of the code's top-left, top-right, bottom-right and
-    bottom-left corners in the code's orientation.  A BGR image is read in its
-    red channel (the localizer's choice: least touched by the green laser).
-    QR only, rotations tried, no downscale or invert passes (they cost time and
-    a floor's codes are dark on light at a known scale).  This is the decoder
-    ``detect_markers`` uses.
-    """
-    view = _gray(np.asarray(image))
-    results = zxingcpp.read_barcodes(
-        view,
-        formats=zxingcpp.BarcodeFormats(zxingcpp.BarcodeFormat.QRCode),
-        try_rotate=True,
-        try_downscale=False,
-        try_invert=False,
-    )
-    out = []
-    for result in results:
-        if not result.valid:
-            continue
-        p = result.position
-        corners = np.array(
-            [
-                [p.top_left.x, p.top_left.y],
-                [p.top_right.x, p.top_right.y],
-                [p.bottom_right.x, p.bottom_right.y],
-                [p.bottom_left.x, p.bottom_left.y],
-            ],
-            dtype=np.float64,
-        )
-        out.append((result.text, corners))
-    return out
-
-
-@lru_cache(maxsize=8)
-def _aruco_detector(dictionary: str) -> cv2.aruco.ArucoDetector:
-    code = getattr(cv2.aruco, dictionary, None)
-    if code is None:
-        raise ValueError(f"unknown ArUco dictionary {dictionary!r}")
-    params = cv2.aruco.DetectorParameters()
-    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    return cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(code), params)
-
-
-def _decode_aruco(view: np.ndarray, dictionary: str) -> list[tuple[str, str, np.ndarray]]:
-    corners, ids, _rejected = _aruco_detector(dictionary).detectMarkers(view)
-    # ArUco corners are clockwise from the marker's own top-left, like QR's.
-    return [(str(int(i)), "aruco", c) for i, c in zip(ids1(ids), quads(list(corners)), strict=True)]

@@ -63,6 +63,23 @@ def test_default_floor_puts_markers_on_white_squares():
             lambda d: d["markers"][0].update(square="3,5"),
             "markers[0]: square: expected [column, row]",
         ),
+        # the marker kind's own rules: an ArUco payload is an id that exists in its dictionary
+        (
+            lambda d: d["markers"][0].update(kind="aruco", payload="GG:3,5"),
+            "markers[0].payload: an aruco payload is the marker id as digits",
+        ),
+        (
+            lambda d: d["markers"][0].update(kind="aruco", payload=250),
+            "markers[0].payload: id out of range for DICT_4X4_250 (0..249)",
+        ),
+        (
+            lambda d: d["markers"][0].update(kind="aruco", payload=60, dictionary="DICT_5X5_50"),
+            "markers[0].payload: id out of range for DICT_5X5_50 (0..49)",
+        ),
+        (
+            lambda d: d["markers"][0].update(kind="aruco", payload=1, dictionary="DICT_NOPE"),
+            "markers[0].dictionary: unknown name 'DICT_NOPE'",
+        ),
     ],
 )
 def test_bad_floor_is_one_line_naming_file_and_field(tmp_path, change, message):
@@ -75,6 +92,12 @@ def test_bad_floor_is_one_line_naming_file_and_field(tmp_path, change, message):
     assert message in text
     assert path in text
     assert "\n" not in text
+
+
+def test_an_aruco_id_at_the_end_of_its_dictionary_loads(tmp_path):
+    data = base()
+    data["markers"][0].update(kind="aruco", payload=249)  # DICT_4X4_250, the default
+    assert load_floor(write(tmp_path, data)).markers[0].payload == "249"
 
 
 def test_missing_and_unparsable_files(tmp_path):

@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
 import zxingcpp
 
+from groundgazer.cli import main
 from groundgazer.errors import FloorMapError
-from groundgazer.floor import Marker
-from groundgazer.markers import marker_image, marker_modules
+from groundgazer.floor import Marker, default_floor, floor_from_dict, floor_to_dict, load_floor
+from groundgazer.localize import LocalizerConfig, detect_markers
+from groundgazer.localize.measure import RigRegions
+from groundgazer.markers import DEFAULT_KIND, KINDS, marker_image, marker_kind, marker_modules
+from groundgazer.markers.aruco import ArucoKind
+from groundgazer.sim import Simulator, preset
 
 
 def _pad(image: np.ndarray, px: int) -> np.ndarray:
@@ -111,3 +118,92 @@ def test_grids_are_copies() -> None:
     grid = marker_modules(marker)
     grid[:] = True
     assert not marker_modules(marker)[0, 0]
+
+
+# --------------------------------------------------------------------------- the kind contract, for every kind
+SQUARES = [(1, 0), (3, 0), (0, 1)]
+
+
+@pytest.mark.parametrize("name", sorted(KINDS))
+def test_every_kind_lays_out_valid_markers_with_distinct_payloads(name: str) -> None:
+    kind = marker_kind(name)
+    markers = kind.lay_out(SQUARES, size_m=0.1)
+    assert [m.square for m in markers] == SQUARES
+    assert all(m.kind == name and m.up_deg == 90.0 and m.size_m == 0.1 for m in markers)
+    assert all(kind.check(m) is None for m in markers)
+    assert len({m.payload for m in markers}) == len(SQUARES)
+
+
+@pytest.mark.parametrize("name", sorted(KINDS))
+@pytest.mark.parametrize("quarter_turns", [0, 1, 2, 3])
+def test_every_kind_detects_its_printed_marker_with_corners_in_marker_order(
+    name: str, quarter_turns: int
+) -> None:
+    kind = marker_kind(name)
+    markers = kind.lay_out(SQUARES)
+    marker = markers[1]
+    grid = marker_modules(marker)
+    assert grid.dtype == bool and grid.shape[0] == grid.shape[1]
+    assert not (grid[0].any() or grid[-1].any() or grid[:, 0].any() or grid[:, -1].any())
+    image = np.ascontiguousarray(
+        np.rot90(_pad(marker_image(marker, px_per_module=12), 60), quarter_turns)
+    )
+    found = kind.detect(image, markers)
+    assert [f.payload for f in found] == [marker.payload]
+    corners = found[0].corners_px
+    assert corners.shape == (4, 2)
+    centre = (np.array(image.shape[::-1], dtype=np.float64) - 1) / 2
+    # upright, the marker's top-left corner is up-left of the centre (image y down); np.rot90 turns
+    # the image a quarter counter-clockwise per step, so that corner moves to bottom-left, ...
+    expected = [(-1, -1), (-1, 1), (1, 1), (1, -1)][quarter_turns]
+    assert tuple(np.sign(corners[0] - centre).astype(int)) == expected
+    # the corners go clockwise on the image (top-left, top-right, bottom-right, bottom-left)
+    edge1, edge2 = corners[1] - corners[0], corners[3] - corners[0]
+    assert edge1[0] * edge2[1] - edge1[1] * edge2[0] > 0
+
+
+def test_unknown_kind_is_a_one_line_error() -> None:
+    with pytest.raises(FloorMapError, match="kind: expected one of qr, aruco, got 'apriltag'"):
+        marker_modules(Marker(payload="1", kind="apriltag", square=(0, 0)))
+
+
+def test_default_kind_is_registered() -> None:
+    assert DEFAULT_KIND in KINDS
+
+
+# --------------------------------------------------------------------------- a new kind is one class + one registry entry
+class AprilTagKind(ArucoKind):
+    """What a new kind's file holds: here AprilTag 36h11 through cv2.aruco, ids as payloads."""
+
+    name = "apriltag"
+    payload_help = "AprilTag payloads are the ids 0, 1, ..."
+    default_dictionary = "DICT_APRILTAG_36h11"
+
+
+@pytest.fixture
+def apriltag(monkeypatch):
+    monkeypatch.setitem(KINDS, AprilTagKind.name, AprilTagKind())  # the one registry line
+
+
+def test_a_registered_kind_is_a_floor_make_choice_and_a_floor_map_kind(apriltag, tmp_path, capsys):
+    floor_path = tmp_path / "floor.yaml"
+    argv = ["floor", "make", "--kind", "apriltag", "--columns", "6", "--rows", "4"]
+    assert main([*argv, "--square-mm", "100", "-o", str(floor_path)]) == 0
+    assert "6 apriltag markers" in capsys.readouterr().out
+    floor = load_floor(floor_path)
+    assert {(m.kind, m.dictionary) for m in floor.markers} == {("apriltag", "DICT_APRILTAG_36h11")}
+    assert marker_modules(floor.markers[0]).shape == (10, 10)  # 6x6 bits + border + quiet zone
+    data = floor_to_dict(floor)
+    data["markers"][0]["payload"] = "587"  # 36h11 holds ids 0..586
+    with pytest.raises(FloorMapError, match=r"markers\[0\].payload: id out of range"):
+        floor_from_dict(data)
+
+
+def test_a_registered_kind_is_drawn_by_the_simulator_and_found_by_the_localizer(apriltag):
+    floor = default_floor(kind="apriltag")
+    sim = Simulator(dataclasses.replace(preset("clean"), floor=floor), seed=2, frames=10)
+    regions = RigRegions.build(sim.rig, sim.floor, LocalizerConfig())
+    detections = detect_markers(sim.render(4), floor=floor, rig=sim.rig, window=regions.markers)
+    assert detections and all(d.kind == "apriltag" for d in detections)
+    by_payload = floor.marker_by_payload()
+    assert all(d.square == by_payload[d.payload].square for d in detections)

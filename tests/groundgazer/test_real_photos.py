@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from groundgazer.geometry import apply_homography
-from groundgazer.localize.markers import decode_qr
 from groundgazer.localize.squares import SquareGrid, detect_squares
+from groundgazer.markers.qr import decode_qr
 
 pytestmark = pytest.mark.real
 

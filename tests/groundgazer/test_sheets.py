@@ -14,7 +14,8 @@ from groundgazer.cvcompat import ids1, quads
 from groundgazer.errors import FloorMapError
 from groundgazer.floor import FloorMap
 from groundgazer.floormaker import make_floor
-from groundgazer.markers import aruco_dictionary, marker_modules
+from groundgazer.markers import marker_modules
+from groundgazer.markers.aruco import aruco_dictionary
 from groundgazer.sheets import MM_PER_INCH, direction_text, layout_sheets, write_sheets
 
 
