@@ -15,6 +15,7 @@ from groundgazer.localize.markers import MarkerDetection
 from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Crosshair, Mount, Rig, save_rig, topdown_from_mount
+from groundgazer.sim import Simulator, preset
 
 CAMERA = CameraModel(
     "fisheye",
@@ -223,11 +224,6 @@ def test_cli_bad_input_is_one_line_error(tmp_path, capsys):
 
 
 def test_cli_on_a_simulated_frame(tmp_path, capsys):
-    try:
-        from groundgazer.localize import Localizer  # noqa: F401
-        from groundgazer.sim import Simulator, preset
-    except ImportError as exc:  # only while the simulator / localizer are being written
-        pytest.skip(f"groundgazer.sim / groundgazer.localize not available yet ({exc})")
     sim = Simulator(preset("paper"), seed=1, frames=2)
     rig_path, floor_path, image_path = (
         tmp_path / "rig.yaml",

@@ -15,7 +15,9 @@ from groundgazer.cli import main
 from groundgazer.errors import FloorMapError
 from groundgazer.floor import default_floor, load_floor
 from groundgazer.floormaker import make_floor
+from groundgazer.localize import localize_frames
 from groundgazer.markers import marker_modules
+from groundgazer.sim import Simulator, preset
 
 
 @pytest.mark.parametrize("kind", ["qr", "aruco"])
@@ -167,17 +169,7 @@ def test_cli_bad_sizes_are_one_line_errors(tmp_path, capsys, extra, monkeypatch)
 
 
 # --------------------------------------------------------------------------- made floor in the simulator
-def _simulator_and_localizer():
-    try:
-        from groundgazer.localize import localize_frames
-        from groundgazer.sim import Simulator, preset
-    except ImportError as exc:  # only while the simulator / localizer are being written
-        pytest.skip(f"groundgazer.sim / groundgazer.localize not available yet ({exc})")
-    return Simulator, preset, localize_frames
-
-
 def _position_errors_mm(floor, *, frames: int, seed: int):
-    Simulator, preset, localize_frames = _simulator_and_localizer()
     sim = Simulator(dataclasses.replace(preset("paper"), floor=floor), seed=seed, frames=frames)
     poses = localize_frames(
         ((k, k / sim.fps, sim.render(k)) for k in range(frames)), sim.rig, floor
