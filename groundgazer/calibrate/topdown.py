@@ -38,12 +38,7 @@ from groundgazer.errors import CalibrationError
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
-from groundgazer.localize.corners import (
-    candidates_from_quadrants,
-    corner_and_quadrant_points,
-    fit_lattice_homography,
-    refine_corners,
-)
+from groundgazer.localize.corners import corner_and_quadrant_points, grow_corners, refiner
 from groundgazer.localize.crosshair import DEFAULT_FLOOR_BGR, laser_coefficients
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.markers import detect_markers
@@ -383,31 +378,35 @@ def _order_square(square: np.ndarray, camera: CameraModel) -> np.ndarray:
 def _grow_lattice(
     image: np.ndarray, camera: CameraModel, square_px: np.ndarray, *, rings: int = 2
 ) -> np.ndarray:
-    """H_normalized_lattice from the crosshair square's corners, grown to ``rings`` rings of neighbours."""
+    """H_normalized_lattice from the crosshair square's corners, grown (``corners.grow_corners``,
+    the localizer's own routine) to ``rings`` rings of neighbours."""
     lattice4 = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
     H, _ = cv2.findHomography(lattice4, camera.undistort_normalized(square_px), 0)
     if H is None:
         raise CalibrationError("the square's four corners do not define a homography")
     config = LocalizerConfig()
-    for ring in range(1, rings + 1):
-        idx = np.array(
-            [(p, q) for p in range(-ring, ring + 2) for q in range(-ring, ring + 2)], dtype=np.int64
+    idx = np.array(
+        [(p, q) for p in range(-rings, rings + 2) for q in range(-rings, rings + 2)], dtype=np.int64
+    )
+    first_px = camera.distort_normalized(
+        apply_homography(H, corner_and_quadrant_points(idx))
+    ).reshape(-1, 5, 2)
+
+    refine = refiner(
+        image,
+        camera,
+        window_frac=config.corner_window_frac,
+        window_px=config.corner_window_px,
+        min_contrast=config.saddle_min_contrast,
+    )
+    _, fit = grow_corners(
+        idx, first_px, refine, camera, min_corners=6, outlier_px=1.0, first_shift_frac=0.6
+    )
+    if fit is None:
+        raise CalibrationError(
+            "the chessboard around the crosshair could not be followed (too few corners)"
         )
-        points = corner_and_quadrant_points(idx)
-        px = camera.distort_normalized(apply_homography(H, points)).reshape(-1, 5, 2)
-        candidates = candidates_from_quadrants(
-            idx, px, window_frac=config.corner_window_frac, window_px=config.corner_window_px
-        )
-        refined, _ = refine_corners(
-            image, candidates, camera, max_shift_frac=0.6, min_contrast=config.saddle_min_contrast
-        )
-        fit = fit_lattice_homography(refined, camera, min_corners=4, outlier_px=1.0)
-        if fit is None:
-            raise CalibrationError(
-                "the chessboard around the crosshair could not be followed (too few corners)"
-            )
-        H = fit.H_normalized_lattice
-    return H
+    return fit.H_normalized_lattice
 
 
 def _forward_axis(

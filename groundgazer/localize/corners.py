@@ -11,6 +11,7 @@ so that homography is exact for any camera pose: it absorbs camera vibration
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -303,3 +304,85 @@ def _spans_two_dimensions(lattice: np.ndarray) -> bool:
     centred = lattice - lattice.mean(axis=0)
     s = np.linalg.svd(centred.astype(np.float64), compute_uv=False)
     return bool(s[-1] > 0.5)
+
+
+RefineFn = Callable[[np.ndarray, np.ndarray, float], RefinedCorners]
+
+
+def refiner(
+    image_bgr: np.ndarray,
+    camera: CameraModel,
+    *,
+    window_frac: float,
+    window_px: tuple[int, int],
+    min_contrast: float,
+) -> RefineFn:
+    """``refine(idx, px5, max_shift_frac)`` for ``grow_corners``: candidates from each corner
+    and its quadrant points ``(N,5,2)`` px, refined in ``image_bgr``; the accepted corners."""
+
+    def refine(lattice_idx: np.ndarray, px5: np.ndarray, max_shift_frac: float) -> RefinedCorners:
+        candidates = candidates_from_quadrants(
+            lattice_idx, px5, window_frac=window_frac, window_px=window_px
+        )
+        refined, _ = refine_corners(
+            image_bgr, candidates, camera, max_shift_frac=max_shift_frac, min_contrast=min_contrast
+        )
+        return refined
+
+    return refine
+
+
+def grow_corners(
+    lattice_idx: np.ndarray,
+    first_px: np.ndarray,
+    refine: RefineFn,
+    camera: CameraModel,
+    *,
+    min_corners: int,
+    outlier_px: float,
+    first_shift_frac: float = 1.0,
+    later_shift_frac: float = 0.5,
+    rounds: int = 4,
+) -> tuple[RefinedCorners, LatticeHomography | None]:
+    """Every corner of ``lattice_idx`` that can be found, grown through the local homography.
+
+    ``first_px`` ``(N,5,2)``: first guesses of each corner and its quadrant points (from a
+    coarse lattice, or from a homography of a few known corners); ``refine(idx, px5,
+    max_shift_frac)`` refines candidates (cornerSubPix + X-corner test) and returns the
+    accepted ones.  All corners are tried at their first guesses (a corner may wander up to
+    ``first_shift_frac`` of its window), the accepted ones fit a homography, which predicts
+    the others better; they are tried again (``later_shift_frac``) until no corner is added.
+    A first guess that is poor far from the crosshair (fisheye, vibration) thus costs no
+    corner, and no single group of corners (the nearest ones, say) has to be found first.
+    Returns the inliers of the final fit (``min_corners`` at least) and the fit, or the
+    corners found and None.
+    """
+    idx = np.asarray(lattice_idx, dtype=np.int64).reshape(-1, 2)
+    points = corner_and_quadrant_points(idx)
+    found = refine(idx, np.asarray(first_px, dtype=np.float64).reshape(-1, 5, 2), first_shift_frac)
+    homography = None
+    for _ in range(rounds):
+        homography = fit_lattice_homography(
+            found, camera, min_corners=min(min_corners, 5), outlier_px=outlier_px
+        )
+        if homography is None:
+            return found, None
+        found = found.subset_where(homography.inliers)
+        known = {tuple(ij) for ij in found.lattice}
+        todo = np.array([tuple(ij) not in known for ij in idx], dtype=bool)
+        if not todo.any():
+            break
+        predicted = camera.distort_normalized(
+            apply_homography(homography.H_normalized_lattice, points)
+        ).reshape(-1, 5, 2)
+        added = refine(idx[todo], predicted[todo], later_shift_frac)
+        if len(added.lattice) == 0:
+            break
+        found = found.concat(added)
+    final = fit_lattice_homography(found, camera, min_corners=min_corners, outlier_px=outlier_px)
+    if final is None:
+        return found, None
+    kept = found.subset_where(final.inliers)
+    return kept, LatticeHomography(
+        final.H_normalized_lattice, np.ones(len(kept.lattice), dtype=bool), final.residual_px
+    )

@@ -77,6 +77,8 @@ class Localizer:
         self._pose_segments: list[int] = []
         self._recent_px: deque[np.ndarray] = deque(maxlen=self.config.recent_crosshair_frames)
         self._warned_size = False
+        self._last_t: float | None = None
+        self._warned_time = False
 
     # ------------------------------------------------------------------ public
     @property
@@ -91,6 +93,7 @@ class Localizer:
         total_start = time.perf_counter()
         frame = len(self._poses) if frame is None else int(frame)
         t = frame / DEFAULT_FPS if t is None else float(t)
+        self._check_time(frame, t)
         if not _usable_image(image, self.rig):
             self._warn_unusable(image, frame)
             pose = Pose(frame, t, None, None, None, PoseStatus.UNREADABLE, self.anchored, None)
@@ -273,6 +276,20 @@ class Localizer:
         self._poses.append(result.pose)
         self._pose_segments.append(self.tracker.segment_index)
         return result
+
+    def _check_time(self, frame: int, t: float) -> None:
+        """Tracking bounds the motion by the time between frames: say so once when time stamps
+        do not increase (every such frame then starts tracking anew)."""
+        if self._last_t is not None and t <= self._last_t and not self._warned_time:
+            self._warned_time = True
+            log.warning(
+                "frame %d: time stamp %.6f s is not after the previous frame's (%.6f s); "
+                "tracking restarts at such frames: pass each frame's true capture time",
+                frame,
+                t,
+                self._last_t,
+            )
+        self._last_t = t
 
     def _warn_unusable(self, image: np.ndarray | None, frame: int) -> None:
         if image is None or self._warned_size:

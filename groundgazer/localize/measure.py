@@ -19,10 +19,9 @@ from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import (
     LatticeHomography,
     RefinedCorners,
-    candidates_from_quadrants,
     corner_and_quadrant_points,
-    fit_lattice_homography,
-    refine_corners,
+    grow_corners,
+    refiner,
 )
 from groundgazer.localize.crosshair import (
     DEFAULT_FLOOR_BGR,
@@ -290,91 +289,34 @@ def _corners_and_homography(
     *,
     square_m: float,
 ) -> tuple[RefinedCorners | None, LatticeHomography | None]:
-    """Grow from the crosshair outwards: the nearest corners from the coarse lattice, a
-    homography from them, then every corner in the window from that homography."""
+    """Every corner of the window clear of the laser, from the coarse lattice, grown through
+    the local homography (``corners.grow_corners``)."""
     radius = 0.5 * config.lattice_window_squares * square_m
     lattice_idx = estimate.corners_within(radius)
-    robot = estimate.robot_from_lattice(lattice_idx)
-    clear = _clear_of_laser(robot, rig, config)
-    lattice_idx, robot = lattice_idx[clear], robot[clear]
+    clear = _clear_of_laser(estimate.robot_from_lattice(lattice_idx), rig, config)
+    lattice_idx = lattice_idx[clear]
     if len(lattice_idx) < config.min_corners:
         return None, None
-    distance = np.linalg.norm(robot, axis=1)
-    near = distance <= 1.35 * square_m
-    if near.sum() < 6:
-        near = np.argsort(np.argsort(distance)) < 6  # the six nearest
     points = corner_and_quadrant_points(lattice_idx)
     coarse_px = rig.pixels_from_robot(estimate.robot_from_lattice(points)).reshape(-1, 5, 2)
-    first = _refine(
+
+    refine = refiner(
         image,
-        rig,
-        lattice_idx[near],
-        coarse_px[near],
-        config,
-        max_shift_frac=config.corner_max_shift_frac,
-    )
-    homography = fit_lattice_homography(
-        first, rig.camera, min_corners=4, outlier_px=config.corner_outlier_px
-    )
-    if homography is None:
-        # too few near the crosshair (occluded, blurred): try the outer ones from the coarse lattice too
-        outer = _refine(
-            image,
-            rig,
-            lattice_idx[~near],
-            coarse_px[~near],
-            config,
-            max_shift_frac=config.corner_max_shift_frac,
-        )
-        first = first.concat(outer)
-        homography = fit_lattice_homography(
-            first, rig.camera, min_corners=5, outlier_px=config.corner_outlier_px
-        )
-        if homography is None:
-            return first, None
-    first = first.subset_where(homography.inliers)
-    # Every corner from the local model (exact up to the corner noise).
-    predicted = rig.camera.distort_normalized(
-        apply_homography(homography.H_normalized_lattice, points)
-    ).reshape(-1, 5, 2)
-    known = {tuple(ij) for ij in first.lattice}
-    todo = np.array([tuple(ij) not in known for ij in lattice_idx], dtype=bool)
-    rest = _refine(image, rig, lattice_idx[todo], predicted[todo], config, max_shift_frac=0.3)
-    merged = first.concat(rest)
-    final = fit_lattice_homography(
-        merged, rig.camera, min_corners=config.min_corners, outlier_px=config.corner_outlier_px
-    )
-    if final is None:
-        return merged, None
-    kept = merged.subset_where(final.inliers)
-    return kept, LatticeHomography(
-        final.H_normalized_lattice, np.ones(len(kept.lattice), dtype=bool), final.residual_px
-    )
-
-
-def _refine(
-    image: np.ndarray,
-    rig: Rig,
-    lattice_idx: np.ndarray,
-    corner_and_quadrants_px: np.ndarray,
-    config: LocalizerConfig,
-    *,
-    max_shift_frac: float,
-) -> RefinedCorners:
-    candidates = candidates_from_quadrants(
-        lattice_idx,
-        corner_and_quadrants_px,
+        rig.camera,
         window_frac=config.corner_window_frac,
         window_px=config.corner_window_px,
-    )
-    refined, _ = refine_corners(
-        image,
-        candidates,
-        rig.camera,
-        max_shift_frac=max_shift_frac,
         min_contrast=config.saddle_min_contrast,
     )
-    return refined
+    corners, homography = grow_corners(
+        lattice_idx,
+        coarse_px,
+        refine,
+        rig.camera,
+        min_corners=config.min_corners,
+        outlier_px=config.corner_outlier_px,
+        first_shift_frac=config.corner_max_shift_frac,
+    )
+    return corners, homography
 
 
 def _clear_of_laser(points_m: np.ndarray, rig: Rig, config: LocalizerConfig) -> np.ndarray:

@@ -31,8 +31,8 @@ from groundgazer.geometry import apply_homography
 from groundgazer.localize.corners import LatticeHomography, RefinedCorners
 from groundgazer.localize.crosshair import CrosshairFit, LineFit
 
-LINE_CORRELATION = 4.0  # profiles per independent line-centre sample
-HOMOGRAPHY_FACTOR = 1.5  # variance of a homography fit relative to the affine model
+LINE_CORRELATION = 5.0  # profiles per independent line-centre sample
+HOMOGRAPHY_FACTOR = 2.0  # variance of a homography fit relative to the affine model
 
 
 def homography_uncertainty(

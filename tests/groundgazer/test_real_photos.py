@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from groundgazer.geometry import apply_homography
-from groundgazer.localize.squares import SquareGrid, detect_squares
 from groundgazer.markers.qr import decode_qr
+from tests.groundgazer.squares import SquareGrid, detect_squares
 
 pytestmark = pytest.mark.real
 
@@ -140,7 +140,9 @@ def test_mat_squares_found_in_surround_view_topdown(real_data: Path, name: str) 
     )
     # the README's ~40 px squares, without a hint
     assert 36.0 <= grid.pitch_px[0] <= 43.0 and 36.0 <= grid.pitch_px[1] <= 43.0
-    assert len(grid.lattice) >= 12
+    assert (
+        len(grid.lattice) >= 25
+    )  # grown through the whole mat in view (14-29 before grow_corners)
     # the mat lies roughly along the top-down view's axes (seen in the images)
     assert abs(grid.angle_deg) < 3.0
     # the coarse angle agrees with the refined corners' own p direction
@@ -152,9 +154,10 @@ def test_mat_squares_found_in_surround_view_topdown(real_data: Path, name: str) 
     assert abs(fine_deg - grid.angle_deg) < 1.0
     # A regular grid, to the mat's own accuracy: zoomed in, the corners sit on the printed
     # corners, but the hand-made mat's squares are uneven and creased by ~1 px at 40 px/square
-    # (measured local affine RMS 0.6-1.3 px, homography RMS 0.8-1.6 px; any cornerSubPix window).
-    assert local < 1.5
-    assert grid.residual_px < 2.0
+    # (measured local affine RMS 0.6-1.6 px, homography RMS 0.8-2.7 px over 27-39 corners: the
+    # right camera sees the creased part of the mat; any cornerSubPix window).
+    assert local < 1.7
+    assert grid.residual_px < 3.0
     # every corner lies on the mat, inside the view
     gray, valid = _topdown(real_data, name)
     ij = np.round(grid.corners_px).astype(int)

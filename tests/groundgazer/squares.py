@@ -1,5 +1,8 @@
 """Chessboard squares in an arbitrary (roughly top-down) image, with the localizer's own stages.
 
+A test helper: it runs the localizer's lattice and corner stages on the real floor-mat
+photographs (``test_real_photos.py``), which a rig's windows cannot frame.
+
 The localizer runs its lattice and corner stages in windows of a rig (robot
 metres, raw fisheye pixels).  ``detect_squares`` runs the same stages on any
 gray image in which the squares look roughly square (a top-down view, a
@@ -34,7 +37,7 @@ from groundgazer.localize.corners import (
     RefinedCorners,
     candidates_from_quadrants,
     corner_and_quadrant_points,
-    fit_lattice_homography,
+    grow_corners,
     refine_corners,
 )
 from groundgazer.localize.lattice import estimate_lattice, lattice_mask
@@ -163,31 +166,22 @@ def detect_squares(
         return corners.subset_where(_contrast(corners) >= contrast_dn)
 
     coarse = estimate.robot_from_lattice(points).reshape(-1, 5, 2)  # "robot metres" are pixels here
-    corners = refine(coarse, lattice_idx, 1.0, min_contrast)
+    first = refine(coarse, lattice_idx, 1.0, min_contrast)
     # One board's corners share their contrast; texture saddles (paving, gravel) are much fainter.
-    if len(corners.lattice):
-        min_contrast = max(min_contrast, relative_contrast * float(np.median(_contrast(corners))))
-        corners = corners.subset_where(_contrast(corners) >= min_contrast)
-    homography = fit_lattice_homography(
-        corners, camera, min_corners=min_corners, outlier_px=outlier_px
+    if len(first.lattice):
+        min_contrast = max(min_contrast, relative_contrast * float(np.median(_contrast(first))))
+    corners, homography = grow_corners(
+        lattice_idx,
+        coarse,
+        lambda idx, px5, shift: refine(px5, idx, shift, min_contrast),
+        camera,
+        min_corners=min_corners,
+        outlier_px=outlier_px,
     )
-    count = 0
-    for _ in range(4):
-        if homography is None:
-            log.debug("detect_squares: %d corners, no consistent grid", len(corners.lattice))
-            return None
-        kept = int(homography.inliers.sum())
-        if kept <= count:
-            break
-        count = kept
-        predicted = apply_homography(homography.H_normalized_lattice, points).reshape(-1, 5, 2)
-        corners = refine(predicted, lattice_idx, 0.5, min_contrast)
-        homography = fit_lattice_homography(
-            corners, camera, min_corners=min_corners, outlier_px=outlier_px
-        )
     if homography is None:
+        log.debug("detect_squares: %d corners, no consistent grid", len(corners.lattice))
         return None
-    kept_corners = corners.subset_where(homography.inliers)
+    kept_corners = corners
     H = homography.H_normalized_lattice
     return SquareGrid(
         angle_deg=estimate.angle_deg,
