@@ -18,13 +18,6 @@ def points2(points: np.ndarray | None) -> np.ndarray:
     return np.asarray(points, dtype=np.float64).reshape(-1, 2)
 
 
-def segments4(lines: np.ndarray | None) -> np.ndarray:
-    """HoughLinesP output (``(N,4)`` in 5.x, ``(N,1,4)`` in 4.x, None) -> float64 ``(N,4)`` x1,y1,x2,y2."""
-    if lines is None:
-        return np.zeros((0, 4), dtype=np.float64)
-    return np.asarray(lines, dtype=np.float64).reshape(-1, 4)
-
-
 def ids1(ids: np.ndarray | None) -> np.ndarray:
     """Marker ids (``(N,)`` or ``(N,1)`` or None) -> int64 ``(N,)``."""
     if ids is None:

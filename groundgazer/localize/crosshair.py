@@ -171,6 +171,22 @@ def _white_excess(
     return np.maximum(darkest - (local[:, None] + 4.0), 0.0)
 
 
+TUKEY_C = 4.685  # Tukey's biweight constant: 95 % efficiency for Gaussian residuals
+
+
+def tukey_reweight(
+    residual: np.ndarray, base_weights: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """One iteratively-reweighted least-squares step of Tukey's biweight.
+
+    The scale is the MAD of the residuals that still have weight; returns the new weights
+    (``base_weights`` times the biweight of residual / (c * scale)) and the scale.
+    """
+    sigma = 1.4826 * float(np.median(np.abs(residual[weights > 0]))) + 1e-12
+    u = residual / (TUKEY_C * sigma)
+    return base_weights * np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0), sigma
+
+
 def fit_line(
     points: np.ndarray,
     weights: np.ndarray,
@@ -199,9 +215,7 @@ def fit_line(
         angle = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # principal axis of the 2x2 scatter
         direction = np.array([np.cos(angle), np.sin(angle)])
         residual = d[:, 1] * direction[0] - d[:, 0] * direction[1]
-        sigma = 1.4826 * float(np.median(np.abs(residual[w > 0]))) + 1e-12
-        u = residual / (4.685 * sigma)
-        w = w0 * np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
+        w, sigma = tukey_reweight(residual, w0, w)
     if centre is None or direction is None:
         return None
     along = (p - centre) @ direction
@@ -244,10 +258,7 @@ def fit_line_along(
     w = w0
     sigma = np.inf
     for _ in range(iterations):
-        residual = offsets - offset
-        sigma = 1.4826 * float(np.median(np.abs(residual[w > 0]))) + 1e-12
-        u = residual / (4.685 * sigma)
-        w = w0 * np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
+        w, sigma = tukey_reweight(offsets - offset, w0, w)
         if w.sum() <= 0 or (w > 0).sum() < min_points:
             return None
         offset = float(w @ offsets / w.sum())

@@ -130,10 +130,6 @@ class FrameMeasurement:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     @property
-    def has_lattice(self) -> bool:
-        return self.homography is not None
-
-    @property
     def measured(self) -> bool:
         """A crosshair position and heading in the frame's lattice."""
         return (
