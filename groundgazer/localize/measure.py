@@ -31,6 +31,7 @@ from groundgazer.localize.crosshair import (
     line_centres,
 )
 from groundgazer.localize.lattice import LatticeEstimate, estimate_lattice, lattice_mask
+from groundgazer.localize.masking import MarkerMask, marker_mask
 from groundgazer.localize.regions import FloorWindow, arm_strip, square_window, stack_windows
 from groundgazer.localize.uncertainty import (
     crosshair_covariance,
@@ -38,11 +39,14 @@ from groundgazer.localize.uncertainty import (
     laser_heading_sigma_deg,
 )
 from groundgazer.localize.vibration import VibrationModel
+from groundgazer.markers import marker_modules
 from groundgazer.rig import Rig
 
 # Why a frame was not measured (the pose's ``reason``): nothing grid-like in the lattice window,
 # a grid but too few corners for the local homography, or the lattice but no crosshair.
 NO_FLOOR, NO_LATTICE, NO_LASER = "no_floor", "no_lattice", "no_laser"
+
+CORNER_REACH_SQUARES = 0.24  # a corner's test points and window, from its centre
 
 LASER_SIGMA_M = (
     0.0012  # typical laser line sigma on the floor (only sets smoothing and centroid windows)
@@ -61,6 +65,7 @@ class RigRegions:
     laser_angles_deg: tuple[float, float]
     square_m: float
     vibration: VibrationModel | None
+    sheet_grow_m: float  # how far a marker's sheet reaches beyond its ink (masking.py)
 
     @classmethod
     def build(cls, rig: Rig, floor: FloorMap, config: LocalizerConfig) -> RigRegions:
@@ -96,8 +101,29 @@ class RigRegions:
         calibrated: dict = section if isinstance(section, dict) else {}
         angles = (float(calibrated.get("x_arm_deg", 0.0)), float(calibrated.get("y_arm_deg", 90.0)))
         return cls(
-            lattice, mask, markers, arms, strips[0][1], angles, s, VibrationModel.from_rig(rig)
+            lattice,
+            mask,
+            markers,
+            arms,
+            strips[0][1],
+            angles,
+            s,
+            VibrationModel.from_rig(rig),
+            _sheet_grow_m(floor),
         )
+
+
+def _sheet_grow_m(floor: FloorMap) -> float:
+    """The widest quiet zone of the floor's markers plus 5 mm (blur, paper margin)."""
+    widest = 0.0
+    for marker in floor.markers:
+        grid = marker_modules(marker)
+        dark_rows = np.flatnonzero(grid.any(axis=1))
+        quiet = (
+            min(int(dark_rows[0]), grid.shape[0] - 1 - int(dark_rows[-1])) if len(dark_rows) else 0
+        )
+        widest = max(widest, quiet * floor.marker_size_m(marker) / grid.shape[0])
+    return widest + 0.005
 
 
 @dataclass(frozen=True)
@@ -112,6 +138,7 @@ class FrameMeasurement:
     ``cov_lattice`` (2,2): one-sigma covariance of ``centre_lattice`` (squares^2) and
     ``sigma_heading_deg`` of the heading, from the measurement (``uncertainty.py``).
     ``failure``: why nothing was measured (``FAILURES``), "" when measured.
+    ``marker_mask``: marker sheets masked in the lattice window (None: none seen).
     """
 
     lattice: LatticeEstimate | None = None
@@ -127,6 +154,7 @@ class FrameMeasurement:
     cov_lattice: np.ndarray | None = None
     sigma_heading_deg: float | None = None
     failure: str = ""
+    marker_mask: MarkerMask | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -153,21 +181,33 @@ def measure_frame(
     start = time.perf_counter()
     window = regions.lattice.sample(image)
     red = window[..., 2]
+    sheets = marker_mask(
+        window, regions.lattice.valid, m_per_px=config.lattice_m_per_px, grow_m=regions.sheet_grow_m
+    )
+    gradient_mask = (
+        regions.lattice_mask if sheets is None else sheets.gradient_weights(regions.lattice_mask)
+    )
     estimate = (
-        estimate_lattice(red, regions.lattice, square_m=square_m, mask=regions.lattice_mask)
+        estimate_lattice(red, regions.lattice, square_m=square_m, mask=gradient_mask)
         if _has_contrast(red, regions.lattice.valid, config.saddle_min_contrast)
         else None
     )
     timings["lattice"] = _ms(start)
     if estimate is None:
-        return FrameMeasurement(failure=NO_FLOOR, timings_ms=timings)
+        return FrameMeasurement(failure=NO_FLOOR, marker_mask=sheets, timings_ms=timings)
 
     start = time.perf_counter()
-    corners, homography = _corners_and_homography(image, rig, estimate, config, square_m=square_m)
+    corners, homography = _corners_and_homography(
+        image, rig, estimate, config, square_m=square_m, sheets=sheets, window=regions.lattice
+    )
     timings["corners"] = _ms(start)
     if homography is None or corners is None:
         return FrameMeasurement(
-            lattice=estimate, corners=corners, failure=NO_LATTICE, timings_ms=timings
+            lattice=estimate,
+            corners=corners,
+            failure=NO_LATTICE,
+            marker_mask=sheets,
+            timings_ms=timings,
         )
 
     start = time.perf_counter()
@@ -237,6 +277,7 @@ def measure_frame(
         cov_lattice=cov,
         sigma_heading_deg=sigma_heading,
         failure="" if centre is not None else NO_LASER,
+        marker_mask=sheets,
         timings_ms=timings,
     )
 
@@ -284,12 +325,19 @@ def _corners_and_homography(
     config: LocalizerConfig,
     *,
     square_m: float,
+    sheets: MarkerMask | None,
+    window: FloorWindow,
 ) -> tuple[RefinedCorners | None, LatticeHomography | None]:
-    """Every corner of the window clear of the laser, from the coarse lattice, grown through
-    the local homography (``corners.grow_corners``)."""
+    """Every corner of the window clear of the laser and of marker sheets, from the coarse
+    lattice, grown through the local homography (``corners.grow_corners``)."""
     radius = 0.5 * config.lattice_window_squares * square_m
     lattice_idx = estimate.corners_within(radius)
-    clear = _clear_of_laser(estimate.robot_from_lattice(lattice_idx), rig, config)
+    robot = estimate.robot_from_lattice(lattice_idx)
+    clear = _clear_of_laser(robot, rig, config)
+    if sheets is not None:
+        # the quadrant test points lie 0.21 squares from the corner; the window stays inside
+        reach_px = CORNER_REACH_SQUARES * square_m / config.lattice_m_per_px
+        clear &= sheets.clear(window.window_from_robot(robot), reach_px)
     lattice_idx = lattice_idx[clear]
     if len(lattice_idx) < config.min_corners:
         return None, None
