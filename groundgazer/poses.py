@@ -1,8 +1,14 @@
-"""Poses and pose files (CSV ``frame,t,x_m,y_m,theta_deg,status,...`` and TUM).
+"""Poses and pose files (CSV ``frame,t,x_m,y_m,theta_deg,status,...`` and TUM): the pose codec.
 
 A pose is (t, x, y, theta): seconds; metres in W, the crosshair centre;
 degrees CCW from +x, wrapped to (-180, 180].  Every input frame has a row,
 also frames without a pose (empty values; ``status`` says why).
+
+``POSE_FIELDS`` is the one list of a pose's fields: the CSV header, the order of the
+server's database columns and the JSON keys all come from it.  ``Pose.to_values`` /
+``Pose.from_values`` convert to and from those values (a tuple in field order, as a
+database row holds it), ``Pose.to_row`` gives the CSV cells, ``Pose.to_json`` the JSON
+pose, ``tum_line`` a TUM line; ``Pose.anchored_by`` applies the anchor correction.
 """
 
 from __future__ import annotations
@@ -13,10 +19,16 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from groundgazer.errors import PoseFileError
+from groundgazer.geometry import wrap_deg
+
+if TYPE_CHECKING:
+    from groundgazer.floor import FloorMap
+    from groundgazer.geometry import SE2
 
 
 class PoseStatus(StrEnum):
@@ -35,17 +47,52 @@ class PoseStatus(StrEnum):
         return self in (PoseStatus.MEASURED, PoseStatus.TRACKED, PoseStatus.PREDICTED)
 
 
-CSV_COLUMNS = (
-    "frame",
-    "t",
-    "x_m",
-    "y_m",
-    "theta_deg",
-    "status",
-    "anchored",
-    "square_i",
-    "square_j",
+class FieldKind(StrEnum):
+    """How a pose field's value is stored and written."""
+
+    INT = "int"  # an integer; CSV and JSON as digits
+    FLOAT = "float"  # a float; CSV with the field's ``csv_format``, JSON as ``repr``
+    STATUS = "status"  # a ``PoseStatus`` value, stored as its text
+    BOOL = "bool"  # CSV 1 / 0, JSON true / false
+
+
+@dataclass(frozen=True)
+class PoseField:
+    """One field of a pose: a column of the pose CSV and of the ``pose`` table, a key of the
+    JSON pose.  ``nullable``: the value may be missing (an empty cell, NULL, null); a nullable
+    float that is not finite is written as missing in the CSV too.  ``part_of``: the ``Pose``
+    attribute the field is one component of (``square`` = (square_i, square_j)); a component
+    without its partner is no value."""
+
+    name: str
+    kind: FieldKind
+    nullable: bool = False
+    csv_format: str = ""  # format spec of a FLOAT cell, e.g. ".7f"
+    part_of: str | None = None
+
+
+# The one list of a pose's fields, in the order of the CSV header, the database columns and the
+# JSON keys.  Fields that landed stay in place (scripts read the CSV by position); new ones go at
+# the end, together with ``Pose``'s attribute and its place in ``to_values`` / ``from_values``.
+POSE_FIELDS = (
+    PoseField("frame", FieldKind.INT),
+    PoseField("t", FieldKind.FLOAT, csv_format=".6f"),
+    PoseField("x_m", FieldKind.FLOAT, nullable=True, csv_format=".7f"),
+    PoseField("y_m", FieldKind.FLOAT, nullable=True, csv_format=".7f"),
+    PoseField("theta_deg", FieldKind.FLOAT, nullable=True, csv_format=".5f"),
+    PoseField("status", FieldKind.STATUS),
+    PoseField("anchored", FieldKind.BOOL),
+    PoseField("square_i", FieldKind.INT, nullable=True, part_of="square"),
+    PoseField("square_j", FieldKind.INT, nullable=True, part_of="square"),
 )
+POSE_FIELD_NAMES = tuple(field.name for field in POSE_FIELDS)
+CSV_COLUMNS = POSE_FIELD_NAMES  # the CSV header
+TUM_HEADER = "# timestamp x y z qx qy qz qw\n"
+
+# One pose's values in ``POSE_FIELDS`` order (what a database row holds).
+PoseValues = tuple[
+    int, float, float | None, float | None, float | None, str, bool, int | None, int | None
+]
 
 
 @dataclass(frozen=True)
@@ -69,34 +116,80 @@ class Pose:
     def with_status(self, status: PoseStatus) -> Pose:
         return replace(self, status=status)
 
-    def to_row(self) -> dict[str, str]:
-        def num(v: float | None, fmt: str) -> str:
-            return "" if v is None or not math.isfinite(v) else format(v, fmt)
+    def to_values(self) -> PoseValues:
+        """The values in ``POSE_FIELDS`` order (``status`` as text), as a database row holds them."""
+        square = self.square
+        return (
+            self.frame,
+            self.t,
+            self.x_m,
+            self.y_m,
+            self.theta_deg,
+            str(self.status),
+            bool(self.anchored),
+            None if square is None else square[0],
+            None if square is None else square[1],
+        )
 
-        return {
-            "frame": str(self.frame),
-            "t": format(self.t, ".6f"),
-            "x_m": num(self.x_m, ".7f"),
-            "y_m": num(self.y_m, ".7f"),
-            "theta_deg": num(self.theta_deg, ".5f"),
-            "status": str(self.status),
-            "anchored": "1" if self.anchored else "0",
-            "square_i": "" if self.square is None else str(self.square[0]),
-            "square_j": "" if self.square is None else str(self.square[1]),
-        }
+    @classmethod
+    def from_values(cls, values: Sequence) -> Pose:
+        """The pose of values in ``POSE_FIELDS`` order (a database row; ``status`` as text).
+        Raises ValueError for an unknown status."""
+        frame, t, x_m, y_m, theta_deg, status, anchored, square_i, square_j = values
+        square = None if square_i is None or square_j is None else (square_i, square_j)
+        return cls(frame, t, x_m, y_m, theta_deg, PoseStatus(status), bool(anchored), square)
+
+    def to_row(self) -> dict[str, str]:
+        """The CSV cells, keyed by ``CSV_COLUMNS``."""
+        return dict(zip(POSE_FIELD_NAMES, csv_cells(self.to_values()), strict=True))
 
     def to_json(self) -> dict:
-        return {
-            "frame": self.frame,
-            "t": self.t,
-            "x_m": self.x_m,
-            "y_m": self.y_m,
-            "theta_deg": self.theta_deg,
-            "status": str(self.status),
-            "anchored": self.anchored,
-            "square_i": None if self.square is None else self.square[0],
-            "square_j": None if self.square is None else self.square[1],
-        }
+        """The JSON pose: the values keyed by ``POSE_FIELD_NAMES`` (None -> null)."""
+        return dict(zip(POSE_FIELD_NAMES, self.to_values(), strict=True))
+
+    def anchored_by(self, T_world_start: SE2, floor: FloorMap) -> Pose:
+        """This pose in the world frame W once the run is anchored: ``T_world_start`` maps the
+        start frame (the frame of reference of unanchored poses) to W.
+
+        An anchored pose comes back unchanged.  An unanchored one with a pose gets
+        ``p_W = T_world_start.apply(p)``, ``theta + T_world_start.angle_deg`` (wrapped to
+        (-180, 180]), ``anchored`` True and the square its new position lies in,
+        ``floor.square_of(p_W)``.  That square is on the floor's unbounded lattice, also when it
+        is off the mapped grid: the localizer's anchored poses, the simulator's truth and the
+        metrics' wrong-square check name squares so, and the revised pose must equal the pose the
+        localizer would have given had it been anchored then (the CSV of ``groundgazer localize``
+        and the server's revised rows agree).  An unanchored pose without a pose (lost,
+        unreadable) only becomes anchored: no values, no square.
+        """
+        if self.anchored:
+            return self
+        if self.x_m is None or self.y_m is None or self.theta_deg is None:
+            return Pose(self.frame, self.t, None, None, None, self.status, True, None)
+        xy = T_world_start.apply(np.array([[self.x_m, self.y_m]]))[0]
+        theta = float(wrap_deg(self.theta_deg + T_world_start.angle_deg))
+        square = floor.square_of(xy)
+        return Pose(
+            self.frame, self.t, float(xy[0]), float(xy[1]), theta, self.status, True, square
+        )
+
+
+def csv_cells(values: Sequence) -> list[str]:
+    """The CSV cells of one pose's values (``POSE_FIELDS`` order, as ``Pose.to_values``): empty
+    for a missing value and for a nullable float that is not finite."""
+    cells = []
+    for field, value in zip(POSE_FIELDS, values, strict=True):
+        if value is None:
+            cells.append("")
+        elif field.kind is FieldKind.FLOAT:
+            if field.nullable and not math.isfinite(value):
+                cells.append("")
+            else:
+                cells.append(format(value, field.csv_format))
+        elif field.kind is FieldKind.BOOL:
+            cells.append("1" if value else "0")
+        else:
+            cells.append(str(value))
+    return cells
 
 
 def write_poses_csv(path: str | Path, poses: Iterable[Pose]) -> None:
@@ -111,20 +204,24 @@ def write_poses_csv(path: str | Path, poses: Iterable[Pose]) -> None:
     tmp.replace(path)
 
 
+def tum_line(t: float, x_m: float, y_m: float, theta_deg: float) -> str:
+    """One TUM trajectory line ``t x y z qx qy qz qw`` (z = 0, yaw-only quaternion)."""
+    half = math.radians(theta_deg or 0.0) / 2  # ``or``: -0.0 turns into +0.0, so qz is never -0
+    return f"{t:.6f} {x_m:.7f} {y_m:.7f} 0 0 0 {math.sin(half):.9f} {math.cos(half):.9f}\n"
+
+
 def tum_lines(poses: Iterable[Pose]) -> Iterable[str]:
-    """TUM trajectory lines ``t x y z qx qy qz qw`` (z = 0, yaw-only quaternion), frames with a pose only."""
+    """TUM trajectory lines (``tum_line``) of the frames with a pose."""
     for pose in poses:
-        if not pose.has_pose:
-            continue
-        half = math.radians(pose.theta_deg or 0.0) / 2
-        yield f"{pose.t:.6f} {pose.x_m:.7f} {pose.y_m:.7f} 0 0 0 {math.sin(half):.9f} {math.cos(half):.9f}\n"
+        if pose.x_m is not None and pose.y_m is not None and pose.theta_deg is not None:
+            yield tum_line(pose.t, pose.x_m, pose.y_m, pose.theta_deg)
 
 
 def write_poses_tum(path: str | Path, poses: Iterable[Pose]) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as handle:
-        handle.write("# timestamp x y z qx qy qz qw\n")
+        handle.write(TUM_HEADER)
         handle.writelines(tum_lines(poses))
 
 

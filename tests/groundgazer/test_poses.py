@@ -84,3 +84,82 @@ def test_golden_csv_reads_back_as_the_poses_it_was_written_from(tmp_path):
     assert [p.status for p in back] == [p.status for p in poses]
     assert [p.square for p in back] == [p.square for p in poses]
     assert back[14].x_m == pytest.approx(poses[14].x_m, abs=1e-7)
+
+
+# --- the codec ----------------------------------------------------------------------------------
+
+
+def test_every_pose_converts_to_values_and_back_in_field_order():
+    from groundgazer.poses import POSE_FIELD_NAMES, POSE_FIELDS, csv_cells
+
+    assert POSE_FIELD_NAMES[:6] == ("frame", "t", "x_m", "y_m", "theta_deg", "status")
+    for pose in golden_poses():
+        values = pose.to_values()
+        assert len(values) == len(POSE_FIELDS)
+        # (compared as repr: NaN != NaN, and -0.0 == 0.0)
+        assert repr(Pose.from_values(values).to_values()) == repr(values)
+        assert repr(pose.to_json()) == repr(dict(zip(POSE_FIELD_NAMES, values, strict=True)))
+        assert list(pose.to_row()) == list(POSE_FIELD_NAMES)
+        assert list(pose.to_row().values()) == csv_cells(values)
+
+
+def test_one_square_column_without_the_other_is_no_square():
+    pose = Pose.from_values((3, 0.5, 1.0, 2.0, 3.0, "tracked", 1, 4, None))
+    assert pose.square is None and pose.anchored is True
+    assert pose.to_row()["square_i"] == "" and pose.to_json()["square_i"] is None
+    with pytest.raises(ValueError):
+        Pose.from_values((3, 0.5, 1.0, 2.0, 3.0, "sideways", 1, None, None))
+
+
+def _floor():
+    from groundgazer.floor import FloorMap
+
+    return FloorMap(square_size_m=0.5, columns=4, rows=3)
+
+
+QUARTER_TURN = ((1.0, -0.5), 90.0)  # T_world_start: start-frame (x, y) -> (1 - y, x - 0.5)
+
+
+@pytest.mark.parametrize(
+    "pose, expected",
+    [
+        # inside the floor: moved, turned, anchored, square recomputed
+        (
+            Pose(1, 0.1, 0.2, 0.3, 10.0, PoseStatus.TRACKED, False),
+            Pose(1, 0.1, 0.7, -0.3, 100.0, PoseStatus.TRACKED, True, (1, -1)),
+        ),
+        # the heading wraps to (-180, 180]
+        (
+            Pose(2, 0.2, 0.0, 1.0, 170.0, PoseStatus.MEASURED, False),
+            Pose(2, 0.2, 0.0, -0.5, -100.0, PoseStatus.MEASURED, True, (0, -1)),
+        ),
+        # off the mapped grid: the square is still named (the lattice goes on)
+        (
+            Pose(3, 0.3, 3.0, -2.0, 0.0, PoseStatus.PREDICTED, False),
+            Pose(3, 0.3, 3.0, 2.5, 90.0, PoseStatus.PREDICTED, True, (6, 5)),
+        ),
+        # no pose: only anchored
+        (
+            Pose(4, 0.4, None, None, None, PoseStatus.LOST, False),
+            Pose(4, 0.4, None, None, None, PoseStatus.LOST, True),
+        ),
+        # already anchored: unchanged, square and all
+        (
+            Pose(5, 0.5, 9.0, 9.0, 5.0, PoseStatus.MEASURED, True, (18, 18)),
+            Pose(5, 0.5, 9.0, 9.0, 5.0, PoseStatus.MEASURED, True, (18, 18)),
+        ),
+    ],
+)
+def test_anchored_by_moves_an_unanchored_pose_into_the_world(pose, expected):
+    from groundgazer.geometry import SE2
+
+    got = pose.anchored_by(SE2(*QUARTER_TURN), _floor())
+    assert got.square == expected.square and got.anchored is True and got.status == pose.status
+    assert (got.frame, got.t) == (expected.frame, expected.t)
+    if expected.has_pose:
+        assert (got.x_m, got.y_m, got.theta_deg) == pytest.approx(
+            (expected.x_m, expected.y_m, expected.theta_deg), abs=1e-12
+        )
+        assert all(type(v) is float for v in (got.x_m, got.y_m, got.theta_deg))
+    else:
+        assert not got.has_pose
