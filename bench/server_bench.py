@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from groundgazer.poses import Pose, PoseStatus  # noqa: E402
 from server import crud  # noqa: E402
+from server.crud import PoseQuery  # noqa: E402
 from server.db import create_db_engine, init_db  # noqa: E402
 from server.recorder import Recorder  # noqa: E402
 from server.testing import ServerThread, fake_app  # noqa: E402
@@ -118,16 +119,16 @@ def bench_history(
     starts = [rng.uniform(0, span_s - 60) for _ in range(windows)]
     crud_ms = []
     with Session(engine) as session:
-        crud.query_pose_dicts(session, run_id=run_id, start=0, end=60)  # warm the cache
+        crud.query_pose_dicts(session, PoseQuery(run_id, 0, 60, limit=1000))  # warm the cache
         for start in starts:
             t0 = time.perf_counter()
             rows, total = crud.query_pose_dicts(
-                session, run_id=run_id, start=start, end=start + 60, limit=1000
+                session, PoseQuery(run_id, start, start + 60, limit=1000)
             )
             crud_ms.append((time.perf_counter() - t0) * 1000)
             assert len(rows) == 1000 and total >= 1799, (len(rows), total)
         t0 = time.perf_counter()
-        _, total = crud.query_pose_dicts(session, run_id=run_id, limit=1000)
+        _, total = crud.query_pose_dicts(session, PoseQuery(run_id, limit=1000))
         whole_ms = (time.perf_counter() - t0) * 1000
         assert total == count
     engine.dispose()
@@ -181,25 +182,19 @@ def bench_exports(
 ) -> dict[str, float]:
     """Whole-history reads of one run: in the server process (what the route handlers compute)
     and over HTTP."""
-    from server.routes.poses import (
-        CSV_HEADER,
-        TUM_HEADER,
-        csv_lines,
-        export_chunks,
-        poses_json,
-        tum_text,
-    )
+    from server.pose_text import CSV_HEADER, TUM_HEADER, csv_lines, poses_json, tum_text
+    from server.routes.poses import export_chunks
 
     engine = create_db_engine(db_path)
 
     def json_in_process() -> None:
         with Session(engine) as session:
-            rows, total = crud.query_pose_rows(session, run_id=run_id, limit=json_rows)
+            rows, total = crud.query_pose_rows(session, PoseQuery(run_id, limit=json_rows))
             assert len(rows) == json_rows and total == count
             poses_json(rows, total)
 
     def export_in_process(header: str, render) -> None:
-        for _ in export_chunks(engine, run_id, None, None, header=header, render=render):
+        for _ in export_chunks(engine, PoseQuery(run_id), header=header, render=render):
             pass
 
     result = {

@@ -1,25 +1,27 @@
 """Query functions over the server's tables: keyword-only, no HTTP (tests call them directly).
 
 Functions return table objects or plain values and raise nothing HTTP-ish;
-"not found" is ``None``.  Pose rows convert to and from ``groundgazer.poses.Pose``
-(``pose_from_row`` / ``pose_from_values`` / ``pose_values``).  Pose history is read as plain
-column tuples through SQLAlchemy Core (``query_pose_rows``, ``iter_pose_rows``): building
-ORM objects or pydantic models per row costs several times what the query itself does.
+"not found" is ``None``.  Pose rows hold ``groundgazer.poses.Pose.to_values`` (the pose codec's
+field order, after ``run_id``) and read back through ``Pose.from_values``.  Pose history is read
+as plain column tuples through SQLAlchemy Core (``query_pose_rows``, ``iter_pose_rows``) for the
+pages a ``PoseQuery`` selects: building ORM objects or pydantic models per row costs several
+times what the query itself does.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from datetime import datetime
 
-import numpy as np
 import sqlalchemy as sa
 from sqlalchemy import Row, delete, func, update
 from sqlmodel import Session, SQLModel, col, select
 
 from groundgazer.floor import FloorMap
-from groundgazer.geometry import SE2, wrap_deg
-from groundgazer.poses import CSV_COLUMNS, Pose, PoseStatus
+from groundgazer.geometry import SE2
+from groundgazer.poses import POSE_FIELD_NAMES, Pose
 from server.models import (
     FrameRecord,
     PosePublic,
@@ -124,61 +126,49 @@ def delete_run_rows(session: Session, *, run_id: int) -> bool:
 # --- poses --------------------------------------------------------------------------------------
 
 
-def pose_values(run_id: int, pose: Pose) -> dict:
-    """Column values of one pose row."""
-    return {
-        "run_id": run_id,
-        "frame": pose.frame,
-        "t": pose.t,
-        "x_m": pose.x_m,
-        "y_m": pose.y_m,
-        "theta_deg": pose.theta_deg,
-        "status": str(pose.status),
-        "anchored": pose.anchored,
-        "square_i": None if pose.square is None else pose.square[0],
-        "square_j": None if pose.square is None else pose.square[1],
-    }
+@dataclass(frozen=True)
+class PoseQuery:
+    """Which of a run's poses: those with ``start <= t <= end`` (seconds, either bound optional),
+    and of them the page ``offset`` .. ``offset + limit`` in time order (``limit`` None: all,
+    up to ``MAX_POSE_LIMIT`` a page).  Further filters (e.g. status) belong here too, applied
+    by ``_pose_conditions``.  Raises ValueError (with the reason) for an unusable range or page.
+    """
+
+    run_id: int
+    start: float | None = None
+    end: float | None = None
+    limit: int | None = None
+    offset: int = 0
+
+    def __post_init__(self) -> None:
+        for name, value in (("start", self.start), ("end", self.end)):
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{name}: must be a finite number of seconds")
+        if self.start is not None and self.end is not None and self.start > self.end:
+            raise ValueError(f"start ({self.start}) is after end ({self.end})")
+        if (self.limit is not None and self.limit < 0) or self.offset < 0:
+            raise ValueError(
+                f"limit and offset must be >= 0, got limit={self.limit}, offset={self.offset}"
+            )
+
+    @property
+    def page_limit(self) -> int:
+        """Rows in one page: ``limit`` capped at ``MAX_POSE_LIMIT``."""
+        return MAX_POSE_LIMIT if self.limit is None else min(self.limit, MAX_POSE_LIMIT)
 
 
 def pose_from_row(row: PoseRow) -> Pose:
-    square = None if row.square_i is None or row.square_j is None else (row.square_i, row.square_j)
-    return Pose(
-        row.frame,
-        row.t,
-        row.x_m,
-        row.y_m,
-        row.theta_deg,
-        PoseStatus(row.status),
-        bool(row.anchored),
-        square,
-    )
-
-
-def pose_from_values(values: Sequence) -> Pose:
-    """A ``Pose`` from one column tuple in ``POSE_FIELDS`` order (``query_pose_rows``)."""
-    frame, t, x_m, y_m, theta_deg, status, anchored, square_i, square_j = values
-    square = None if square_i is None or square_j is None else (square_i, square_j)
-    return Pose(frame, t, x_m, y_m, theta_deg, PoseStatus(status), bool(anchored), square)
+    """The ``Pose`` of a pose table object."""
+    return Pose.from_values(tuple(getattr(row, name) for name in POSE_FIELD_NAMES))
 
 
 _POSE_TABLE = SQLModel.metadata.tables[PoseRow.__tablename__]  # the Core table (bulk paths)
-POSE_COLUMNS = (
-    "run_id",
-    "frame",
-    "t",
-    "x_m",
-    "y_m",
-    "theta_deg",
-    "status",
-    "anchored",
-    "square_i",
-    "square_j",
-)
-POSE_FIELDS = CSV_COLUMNS  # a pose's public fields (JSON keys, CSV columns), in this order
-_POSE_FIELD_COLUMNS = tuple(_POSE_TABLE.c[name] for name in POSE_FIELDS)
+POSE_COLUMNS = ("run_id", *POSE_FIELD_NAMES)  # an inserted row: run_id, then Pose.to_values()
+_POSE_FIELD_COLUMNS = tuple(_POSE_TABLE.c[name] for name in POSE_FIELD_NAMES)
 _INSERT_POSES_SQL = (
     f"INSERT INTO pose ({', '.join(POSE_COLUMNS)}) VALUES ({', '.join('?' * len(POSE_COLUMNS))})"
 )
+_KEY_COLUMNS = ("run_id", "frame")  # the primary key
 
 
 def insert_poses(
@@ -188,21 +178,8 @@ def insert_poses(
     returns how many."""
     if not poses:
         return 0
-    rows = [
-        (
-            run_id,
-            pose.frame,
-            pose.t,
-            pose.x_m,
-            pose.y_m,
-            pose.theta_deg,
-            str(pose.status),
-            bool(pose.anchored),
-            None if pose.square is None else pose.square[0],
-            None if pose.square is None else pose.square[1],
-        )
-        for pose in poses
-    ]
+    key = (run_id,)
+    rows = [key + pose.to_values() for pose in poses]
     session.connection().exec_driver_sql(_INSERT_POSES_SQL, rows)
     if commit:
         session.commit()
@@ -215,57 +192,35 @@ def revise_unanchored_poses(
     run_id: int,
     T_world_start: SE2,
     before_frame: int,
-    floor: FloorMap | None = None,
+    floor: FloorMap,
     commit: bool = True,
 ) -> int:
-    """Apply the anchor correction to the run's stored unanchored poses before ``before_frame``.
-
-    Positions map start frame -> W (``T_world_start.apply``), headings turn by its angle, the rows
-    become anchored and get their square from the floor map.  Returns how many rows changed.
-    """
-    rows = session.exec(
-        select(PoseRow).where(
-            PoseRow.run_id == run_id,
-            col(PoseRow.frame) < before_frame,
-            col(PoseRow.anchored).is_(False),
+    """Apply the anchor correction (``Pose.anchored_by``) to the run's stored unanchored poses
+    before ``before_frame``; returns how many rows changed."""
+    columns = _POSE_TABLE.c
+    rows = session.execute(
+        sa.select(*_POSE_FIELD_COLUMNS).where(
+            columns.run_id == run_id,
+            columns.frame < before_frame,
+            columns.anchored.is_(False),
         )
     ).all()
+    names = [name for name in POSE_FIELD_NAMES if name not in _KEY_COLUMNS]
     changes = []
     for row in rows:
-        values: dict = {"b_run_id": run_id, "b_frame": row.frame, "anchored": True}
-        if row.x_m is not None and row.y_m is not None:
-            x_m, y_m = T_world_start.apply(np.array([[row.x_m, row.y_m]]))[0]
-            values["x_m"], values["y_m"] = float(x_m), float(y_m)
-            square = None
-            if floor is not None:
-                i, j = floor.square_of(np.array([x_m, y_m]))
-                square = (i, j) if floor.contains_square(i, j) else None
-            values["square_i"], values["square_j"] = (None, None) if square is None else square
-        else:
-            values.update(x_m=row.x_m, y_m=row.y_m, square_i=row.square_i, square_j=row.square_j)
-        values["theta_deg"] = (
-            None
-            if row.theta_deg is None
-            else float(wrap_deg(row.theta_deg + T_world_start.angle_deg))
+        revised = Pose.from_values(row).anchored_by(T_world_start, floor)
+        values = dict(zip(POSE_FIELD_NAMES, revised.to_values(), strict=True))
+        changes.append(
+            {"b_run_id": run_id, "b_frame": revised.frame, **{n: values[n] for n in names}}
         )
-        changes.append(values)
     if changes:
-        from sqlalchemy import bindparam
-
         statement = (
             update(_POSE_TABLE)
             .where(
-                _POSE_TABLE.c.run_id == bindparam("b_run_id"),
-                _POSE_TABLE.c.frame == bindparam("b_frame"),
+                columns.run_id == sa.bindparam("b_run_id"),
+                columns.frame == sa.bindparam("b_frame"),
             )
-            .values(
-                x_m=bindparam("x_m"),
-                y_m=bindparam("y_m"),
-                theta_deg=bindparam("theta_deg"),
-                anchored=bindparam("anchored"),
-                square_i=bindparam("square_i"),
-                square_j=bindparam("square_j"),
-            )
+            .values({name: sa.bindparam(name) for name in names})
         )
         session.connection().execute(statement, changes)
     if commit:
@@ -273,37 +228,26 @@ def revise_unanchored_poses(
     return len(changes)
 
 
-def _pose_conditions(*, run_id: int, start: float | None, end: float | None) -> list:
-    """WHERE terms of a run's poses with ``start <= t <= end`` (either bound optional)."""
+def _pose_conditions(query: PoseQuery) -> list:
+    """WHERE terms of the poses ``query`` selects (before paging)."""
     columns = _POSE_TABLE.c
-    conditions = [columns.run_id == run_id]
-    if start is not None:
-        conditions.append(columns.t >= start)
-    if end is not None:
-        conditions.append(columns.t <= end)
+    conditions = [columns.run_id == query.run_id]
+    if query.start is not None:
+        conditions.append(columns.t >= query.start)
+    if query.end is not None:
+        conditions.append(columns.t <= query.end)
     return conditions
 
 
-def query_pose_rows(
-    session: Session,
-    *,
-    run_id: int,
-    start: float | None = None,
-    end: float | None = None,
-    limit: int = 1000,
-    offset: int = 0,
-) -> tuple[list[Row], int]:
-    """One page of a run's poses with ``start <= t <= end`` in time order (then frame), as plain
-    column tuples in ``POSE_FIELDS`` order (``anchored`` a bool; NULL -> None), and how many match
-    in all.  ``limit`` is capped at ``MAX_POSE_LIMIT``.
+def query_pose_rows(session: Session, query: PoseQuery) -> tuple[list[Row], int]:
+    """The page of poses ``query`` selects in time order (then frame), as plain column tuples in
+    ``POSE_FIELD_NAMES`` order (``anchored`` a bool; NULL -> None), and how many match in all.
 
     SQLAlchemy Core on the table, no ORM objects: the index (run_id, t, frame) answers the page
     and the count, so a window of a million-pose run costs what the window holds.
     """
-    if limit < 0 or offset < 0:
-        raise ValueError(f"limit and offset must be >= 0, got limit={limit}, offset={offset}")
-    limit = min(limit, MAX_POSE_LIMIT)
-    conditions = _pose_conditions(run_id=run_id, start=start, end=end)
+    limit = query.page_limit
+    conditions = _pose_conditions(query)
     columns = _POSE_TABLE.c
     rows = list(
         session.execute(
@@ -311,10 +255,10 @@ def query_pose_rows(
             .where(*conditions)
             .order_by(columns.t, columns.frame)
             .limit(limit)
-            .offset(offset)
+            .offset(query.offset)
         ).all()
     )
-    if offset == 0 and len(rows) < limit:  # the page holds every match: no need to count
+    if query.offset == 0 and len(rows) < limit:  # the page holds every match: no need to count
         return rows, len(rows)
     count = session.execute(
         sa.select(func.count()).select_from(_POSE_TABLE).where(*conditions)
@@ -322,49 +266,22 @@ def query_pose_rows(
     return rows, int(count)
 
 
-def query_pose_dicts(
-    session: Session,
-    *,
-    run_id: int,
-    start: float | None = None,
-    end: float | None = None,
-    limit: int = 1000,
-    offset: int = 0,
-) -> tuple[list[dict], int]:
-    """``query_pose_rows`` as dicts keyed by ``POSE_FIELDS`` (the JSON shape of a pose)."""
-    rows, count = query_pose_rows(
-        session, run_id=run_id, start=start, end=end, limit=limit, offset=offset
-    )
-    return [dict(zip(POSE_FIELDS, row, strict=True)) for row in rows], count
+def query_pose_dicts(session: Session, query: PoseQuery) -> tuple[list[dict], int]:
+    """``query_pose_rows`` as dicts keyed by ``POSE_FIELD_NAMES`` (the JSON shape of a pose)."""
+    rows, count = query_pose_rows(session, query)
+    return [dict(zip(POSE_FIELD_NAMES, row, strict=True)) for row in rows], count
 
 
-def query_poses(
-    session: Session,
-    *,
-    run_id: int,
-    start: float | None = None,
-    end: float | None = None,
-    limit: int = 1000,
-    offset: int = 0,
-) -> tuple[list[PosePublic], int]:
-    """One page of a run's poses with ``start <= t <= end`` (seconds, either bound optional), in time
-    order, and how many match in all.  ``limit`` is capped at ``MAX_POSE_LIMIT``."""
-    rows, count = query_pose_dicts(
-        session, run_id=run_id, start=start, end=end, limit=limit, offset=offset
-    )
+def query_poses(session: Session, query: PoseQuery) -> tuple[list[PosePublic], int]:
+    """``query_pose_rows`` as ``PosePublic`` models."""
+    rows, count = query_pose_dicts(session, query)
     return [PosePublic.model_construct(**row) for row in rows], count
 
 
-def iter_pose_rows(
-    session: Session,
-    *,
-    run_id: int,
-    start: float | None = None,
-    end: float | None = None,
-    batch: int = 5000,
-) -> Iterator[list[Row]]:
-    """All of a run's poses with ``start <= t <= end`` in frame order, as batches of at most
-    ``batch`` column tuples (``POSE_FIELDS`` order), for streaming exports.
+def iter_pose_rows(session: Session, query: PoseQuery, *, batch: int = 5000) -> Iterator[list[Row]]:
+    """All poses ``query`` selects, in frame order, as batches of at most ``batch`` column tuples
+    (``POSE_FIELD_NAMES`` order), for streaming exports.  A query with a page (``limit`` or
+    ``offset``) is refused: exports stream whole ranges.
 
     Keyset pagination on the primary key (``frame > last frame of the previous batch``), never
     OFFSET, so every batch costs the same.  With a time range the frames matching it are bounded
@@ -375,10 +292,14 @@ def iter_pose_rows(
     """
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")
+    if query.limit is not None or query.offset:
+        raise ValueError(
+            f"iter_pose_rows streams whole ranges; got limit={query.limit}, offset={query.offset}"
+        )
     columns = _POSE_TABLE.c
-    conditions = _pose_conditions(run_id=run_id, start=start, end=end)
+    conditions = _pose_conditions(query)
     after: int | None = None  # frames > after remain (None: from the first frame)
-    if start is not None or end is not None:
+    if query.start is not None or query.end is not None:
         first, last = session.execute(
             sa.select(func.min(columns.frame), func.max(columns.frame)).where(*conditions)
         ).one()
@@ -386,9 +307,11 @@ def iter_pose_rows(
             return
         conditions.append(columns.frame <= last)
         after = first - 1
-    query = sa.select(*_POSE_FIELD_COLUMNS).where(*conditions).order_by(columns.frame).limit(batch)
+    select_batch = (
+        sa.select(*_POSE_FIELD_COLUMNS).where(*conditions).order_by(columns.frame).limit(batch)
+    )
     while True:
-        page = query if after is None else query.where(columns.frame > after)
+        page = select_batch if after is None else select_batch.where(columns.frame > after)
         rows = list(session.execute(page).all())
         if rows:
             yield rows
@@ -397,18 +320,11 @@ def iter_pose_rows(
         after = rows[-1][0]
 
 
-def iter_poses(
-    session: Session,
-    *,
-    run_id: int,
-    start: float | None = None,
-    end: float | None = None,
-    batch: int = 5000,
-) -> Iterator[Pose]:
+def iter_poses(session: Session, query: PoseQuery, *, batch: int = 5000) -> Iterator[Pose]:
     """``iter_pose_rows`` as ``Pose`` objects, one at a time."""
-    for rows in iter_pose_rows(session, run_id=run_id, start=start, end=end, batch=batch):
+    for rows in iter_pose_rows(session, query, batch=batch):
         for row in rows:
-            yield pose_from_values(row)
+            yield Pose.from_values(row)
 
 
 def count_poses(session: Session, *, run_id: int) -> int:

@@ -31,7 +31,7 @@ class _Revision:
     run_id: int
     T_world_start: SE2
     before_frame: int
-    floor: FloorMap | None
+    floor: FloorMap
 
 
 class Recorder:
@@ -59,9 +59,10 @@ class Recorder:
                 self._ops.append(("poses", (run_id, [pose])))
 
     def revise(
-        self, run_id: int, T_world_start: SE2, *, before_frame: int, floor: FloorMap | None
+        self, run_id: int, T_world_start: SE2, *, before_frame: int, floor: FloorMap
     ) -> None:
-        """Apply ``T_world_start`` to the run's unanchored poses before ``before_frame`` (in order)."""
+        """Apply the anchor correction ``T_world_start`` (``Pose.anchored_by``) to the run's
+        unanchored poses before ``before_frame`` (in order)."""
         with self._lock:
             self._ops.append(("revise", _Revision(run_id, T_world_start, before_frame, floor)))
 

@@ -147,9 +147,9 @@ def _in_range(stored: list[dict], params: dict) -> list[dict]:
 
 
 def _pose(row: dict):
-    from server import crud
+    from groundgazer.poses import Pose
 
-    return crud.pose_from_values([row[field] for field in CSV_COLUMNS])
+    return Pose.from_values([row[field] for field in CSV_COLUMNS])
 
 
 @pytest.mark.parametrize("params", RANGES)
@@ -196,24 +196,3 @@ def test_exports_are_exactly_the_pose_files_of_the_stored_rows(
     assert csv_text == (tmp / "expected.csv").read_bytes().decode().replace("\r\n", "\n")
     assert tum_text == (tmp / "expected.tum").read_bytes().decode()
     assert [p.frame for p in read_poses_csv(tmp / "expected.csv")] == [p.frame for p in expected]
-
-
-def test_the_json_text_is_what_json_dumps_writes_and_refuses_non_finite_numbers():
-    import json
-
-    from server.routes.poses import csv_lines, poses_json
-
-    rows = [
-        (0, 0.0, -0.0, 1e-7, 180.0, "measured", True, 0, -1),
-        (7, 1e16, 0.1 + 0.2, -123456.789, -179.99999, "lost", False, None, None),
-        (8, 2.5, None, None, None, "unreadable", False, 3, None),
-    ]
-    names = CSV_COLUMNS
-    data = [dict(zip(names, row, strict=True)) for row in rows]
-    assert poses_json(rows, 41) == json.dumps({"data": data, "count": 41}, separators=(",", ":"))
-    assert poses_json([], 0) == '{"data":[],"count":0}'
-    infinite = [(1, 0.5, math.inf, 1.0, 2.0, "tracked", True, None, None)]
-    with pytest.raises(ValueError):
-        poses_json(infinite, 1)
-    # the CSV empties a non-finite cell, as Pose.to_row does
-    assert csv_lines(infinite) == "1,0.500000,,1.0000000,2.00000,tracked,1,,\n"

@@ -243,12 +243,12 @@ def test_crud_functions_work_without_http(tmp_path, rig_floor):
         from sqlmodel import Session
 
         with Session(engine) as session:
-            rows, count = crud.query_poses(session, run_id=run["id"], start=0.5, end=0.9)
+            rows, count = crud.query_poses(session, crud.PoseQuery(run["id"], 0.5, 0.9))
             assert count == 5 and [r.frame for r in rows] == [5, 6, 7, 8, 9]
             assert crud.count_poses(session, run_id=run["id"]) == 30
-            assert [p.frame for p in crud.iter_poses(session, run_id=run["id"], batch=7)] == list(
-                range(30)
-            )
+            assert [
+                p.frame for p in crud.iter_poses(session, crud.PoseQuery(run["id"]), batch=7)
+            ] == list(range(30))
 
 
 def test_camera_disconnects_are_recorded_as_run_events(tmp_path, rig_floor):
