@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -41,10 +42,21 @@ from groundgazer.poses import Pose, PoseStatus  # noqa: E402
 from server import crud  # noqa: E402
 from server.crud import PoseQuery  # noqa: E402
 from server.db import create_db_engine, init_db  # noqa: E402
+from server.messages import PoseMessage  # noqa: E402
 from server.recorder import Recorder  # noqa: E402
 from server.testing import ServerThread, fake_app  # noqa: E402
 
 RATE_HZ_DEFAULT = 30.0
+
+
+@dataclass(frozen=True)
+class TimedPoseMessage(PoseMessage):
+    """A pose message with its publish time (``time.perf_counter()``) for the fan-out latency."""
+
+    sent: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {**super().to_dict(), "sent": self.sent}
 
 
 def synthetic_poses(count: int, *, rate_hz: float = RATE_HZ_DEFAULT, start: int = 0) -> list[Pose]:
@@ -280,14 +292,7 @@ def bench_fanout(
     for k in range(expected):
         t_next += period
         time.sleep(max(0.0, t_next - time.perf_counter()))
-        hub.publish(
-            {
-                "type": "pose",
-                "run_id": run_id,
-                **synthetic_poses(1, start=k)[0].to_json(),
-                "sent": time.perf_counter(),
-            }
-        )
+        hub.publish(TimedPoseMessage(run_id, synthetic_poses(1, start=k)[0], time.perf_counter()))
     thread.join()
     latencies = result["latencies"]
     received = [len(x) for x in latencies]

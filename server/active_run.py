@@ -3,8 +3,9 @@
 Data flow: source -> (live sources: reader thread -> ``LatestFrame`` mailbox that
 keeps only the newest frame and counts the ones it replaced) -> worker thread
 (``localizer.process``, off the event loop; OpenCV releases the GIL) -> recorder
-(database, batched), hub (WebSocket clients), listeners (e.g. the viser scene),
-frame keeper (JPEGs on disk), live view (latest frame + result for ``live.jpg``).
+(database, batched), broadcaster (typed live messages to WebSocket clients and listeners
+such as the viser scene), frame keeper (JPEGs on disk), live view (latest frame + result
+for ``live.jpg``).
 
 Recorded sources (folder, video, non-paced simulator) are iterated by the worker
 directly: every frame is processed, and the run finishes at the end.
@@ -28,7 +29,8 @@ from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
 from groundgazer.sources import FrameSource, SourceFrame
 from server.keeper import FrameKeeper
-from server.live import LiveHub
+from server.live import Broadcaster
+from server.messages import EventMessage, PoseMessage, ReanchorMessage
 from server.models import LiveStats, RunStatus, utc_now
 from server.recorder import Recorder
 
@@ -41,9 +43,6 @@ class LocalizerLike(Protocol):
     """What the run needs of ``groundgazer.localize.Localizer``."""
 
     def process(self, image: np.ndarray | None, *, t: float, frame: int) -> Any: ...
-
-
-Listener = Callable[[dict], None]
 
 
 class LatestFrame:
@@ -93,11 +92,6 @@ class RunCounters:
     last_status: str | None = None
 
 
-def pose_message(run_id: int, pose: Pose) -> dict:
-    """The WebSocket message of one pose: the CSV fields, ``run_id`` and ``type`` 'pose'."""
-    return {"type": "pose", "run_id": run_id, **pose.to_json()}
-
-
 class ActiveRun:
     """Threads and live state of one run.  Created and stopped by ``RunManager``."""
 
@@ -111,9 +105,8 @@ class ActiveRun:
         rig: Rig,
         floor: FloorMap,
         recorder: Recorder,
-        hub: LiveHub,
+        broadcaster: Broadcaster,
         keeper: FrameKeeper,
-        listeners: list[Listener],
         on_end: Callable[[ActiveRun, RunStatus, str | None], None],
     ):
         self.run_id = run_id
@@ -123,9 +116,8 @@ class ActiveRun:
         self.rig = rig
         self.floor = floor
         self.recorder = recorder
-        self.hub = hub
+        self.broadcaster = broadcaster
         self.keeper = keeper
-        self.listeners = listeners
         self.on_end = on_end
         self.counters = RunCounters()
         self.mailbox = LatestFrame() if source.live else None
@@ -265,7 +257,7 @@ class ActiveRun:
             with self._latest_lock:
                 self._latest = (frame.image, result)
                 self._latest_seq += 1
-        self._emit(pose_message(self.run_id, pose))
+        self.broadcaster.publish(PoseMessage(self.run_id, pose))
         self._update_counts()
 
     def _reanchor(self, frame: int, correction) -> None:
@@ -281,15 +273,7 @@ class ActiveRun:
             f"({tx:.4f}, {ty:.4f}) m, {correction.angle_deg:.2f} deg"
         )
         self._event("reanchored", message, frame)
-        self._emit(
-            {
-                "type": "reanchor",
-                "run_id": self.run_id,
-                "frame": frame,
-                "translation_m": [float(tx), float(ty)],
-                "angle_deg": float(correction.angle_deg),
-            }
-        )
+        self.broadcaster.publish(ReanchorMessage(self.run_id, frame, correction))
 
     def source_event(self, kind: str, message: str) -> None:
         """Called by the source (e.g. camera disconnected / reconnected), from its thread."""
@@ -297,25 +281,7 @@ class ActiveRun:
 
     def _event(self, kind: str, message: str, frame: int | None) -> None:
         self.recorder.add_event(self.run_id, kind, message, frame=frame)
-        self._emit(
-            {
-                "type": "event",
-                "run_id": self.run_id,
-                "kind": kind,
-                "message": message,
-                "frame": frame,
-            }
-        )
-
-    def _emit(self, message: dict) -> None:
-        self.hub.publish(message)
-        for listener in list(self.listeners):
-            try:
-                listener(message)
-            except Exception:
-                log.exception("run %d: a live listener failed; removing it", self.run_id)
-                if listener in self.listeners:
-                    self.listeners.remove(listener)
+        self.broadcaster.publish(EventMessage(self.run_id, kind, message, frame))
 
     def _update_counts(self) -> None:
         self.recorder.update_run(self.run_id, **self.counts())

@@ -1,32 +1,28 @@
-"""The live stream hub: fan-out of JSON messages from worker threads to WebSocket clients.
+"""Delivering live messages (``server.messages``): ``Broadcaster`` and the WebSocket ``LiveHub``.
 
-Worker threads call ``LiveHub.publish(message)`` (thread-safe, never blocks: the
-message is JSON-encoded once in the caller's thread and handed to the event
-loop with ``loop.call_soon_threadsafe``).  On the loop, every subscriber whose
-filter accepts the message gets it in its own bounded queue; a full queue drops
-its OLDEST message and counts it, so a slow client never slows the localizer
-or the other clients.  Each WebSocket's sender coroutine drains its queue.
-
-Message types (all carry ``type`` and ``run_id``):
-
-- ``pose``      the CSV fields ``frame,t,x_m,y_m,theta_deg,status,anchored,square_i,square_j``.
-- ``run``       a run's status changed (``status``, counts, ``error``).
-- ``reanchor``  the run was anchored at ``frame``: the stored earlier unanchored poses were
-                revised by ``translation_m`` / ``angle_deg`` (T_world_start; apply
-                ``p_W = R(angle) p + translation`` and ``theta += angle`` to poses you kept).
-- ``event``     something happened (``kind``, ``message``), e.g. a camera disconnect.
+Worker threads call ``Broadcaster.publish(message)``: the message goes to the hub and to
+every in-process listener (e.g. the viser scene), all of them sharing the message object
+and its one JSON text.  ``LiveHub.publish`` is thread-safe and never blocks: the text is
+handed to the event loop with ``loop.call_soon_threadsafe``.  On the loop, every subscriber
+whose filter accepts the message gets it in its own bounded queue; a full queue drops its
+OLDEST message and counts it, so a slow client never slows the localizer or the other
+clients.  Each WebSocket's sender coroutine drains its queue.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
+import threading
 from collections import deque
 from collections.abc import Callable
 
+from server.messages import LiveMessage
+
 log = logging.getLogger(__name__)
+
+Listener = Callable[[LiveMessage], None]
 
 
 class Subscriber:
@@ -72,17 +68,17 @@ class LiveHub:
         """Attach to the server's event loop (the lifespan does this)."""
         self._loop = loop
 
-    def publish(self, message: dict) -> None:
-        """Send ``message`` (a dict with ``type`` and ``run_id``) to every interested client; any thread."""
+    def publish(self, message: LiveMessage) -> None:
+        """Send ``message.text`` to every client interested in ``message.run_id``; any thread."""
         loop = self._loop
         if loop is None or loop.is_closed():
             return
-        text = json.dumps(message, separators=(",", ":"))
+        text = message.text  # encoded in the caller's thread, once for all clients
         # RuntimeError: the loop closed between the check and the call (shutdown).
         with contextlib.suppress(RuntimeError):
-            loop.call_soon_threadsafe(self._fan_out, message.get("run_id"), text)
+            loop.call_soon_threadsafe(self._fan_out, message.run_id, text)
 
-    def _fan_out(self, run_id: int | None, text: str) -> None:
+    def _fan_out(self, run_id: int, text: str) -> None:
         self.published += 1
         newest: int | None = None
         newest_known = False
@@ -111,3 +107,38 @@ class LiveHub:
         if run_id is None:
             return len(self._subscribers)
         return sum(1 for s in self._subscribers if s.run_id == run_id)
+
+
+class Broadcaster:
+    """The one way out for live messages: the WebSocket hub, then every listener.
+
+    Listeners are called in the publishing (worker) thread with the message object; keep them
+    quick (hand the message to your own queue).  A listener that raises is logged and removed.
+    Thread-safe: listeners may come and go while runs publish.
+    """
+
+    def __init__(self, hub: LiveHub) -> None:
+        self.hub = hub
+        self._lock = threading.Lock()
+        self._listeners: tuple[
+            Listener, ...
+        ] = ()  # replaced, never mutated: publish reads it unlocked
+
+    def add_listener(self, listener: Listener) -> Callable[[], None]:
+        """Call ``listener(message)`` for every message from now on; returns the remover."""
+        with self._lock:
+            self._listeners = (*self._listeners, listener)
+        return lambda: self._remove(listener)
+
+    def _remove(self, listener: Listener) -> None:
+        with self._lock:
+            self._listeners = tuple(x for x in self._listeners if x is not listener)
+
+    def publish(self, message: LiveMessage) -> None:
+        self.hub.publish(message)
+        for listener in self._listeners:
+            try:
+                listener(message)
+            except Exception:
+                log.exception("run %d: a live listener failed; removing it", message.run_id)
+                self._remove(listener)

@@ -10,9 +10,9 @@ scene talk to:
 - live state: ``active_ids()``, ``newest_running_id()``, ``stats(id)``,
   ``live_jpeg(id)``, ``push_frame(id, data)``.
 - ``add_listener(fn) -> remove``: ``fn(message)`` is called from the run's worker
-  thread with every live message (the dicts documented in ``server.live``:
-  type pose / run / reanchor / event, each with ``run_id``).  Keep it quick
-  (hand the message to your own queue); an exception removes the listener.
+  thread with every live message (``server.messages``: ``PoseMessage``,
+  ``RunMessage``, ``ReanchorMessage``, ``EventMessage``, each with ``run_id``).  Keep it
+  quick (hand the message to your own queue); an exception removes the listener.
 - ``rig_and_floor(id)``: the run's rig and floor (from its folder, cached).
 
 Everything runs off the event loop; methods may be called from any thread.
@@ -37,9 +37,10 @@ from groundgazer.poses import write_poses_csv
 from groundgazer.rig import Rig, load_rig, save_rig
 from groundgazer.sources import FrameSource, PushSource, SimulatorSource, SourceFrame, open_source
 from server import crud
-from server.active_run import ActiveRun, Listener, LocalizerLike, finish_fields
+from server.active_run import ActiveRun, LocalizerLike, finish_fields
 from server.keeper import FrameKeeper
-from server.live import LiveHub
+from server.live import Broadcaster, Listener, LiveHub
+from server.messages import RunMessage
 from server.models import LiveStats, Run, RunCreate, RunStatus
 from server.recorder import Recorder
 from server.security import InputError, checked_path
@@ -101,7 +102,7 @@ class RunManager:
         self.recorder = Recorder(engine, flush_interval_s=settings.pose_flush_interval_s)
         self._lock = threading.RLock()
         self._active: dict[int, ActiveRun] = {}
-        self._listeners: list[Listener] = []
+        self.broadcaster = Broadcaster(hub)
         self._draw = _overlay_drawer()
         hub.newest_run = self.newest_running_id
         self._rig_floor_cache: dict[int, tuple[Rig, FloorMap]] = {}
@@ -126,25 +127,7 @@ class RunManager:
 
     def add_listener(self, listener: Listener) -> Callable[[], None]:
         """Call ``listener(message)`` for every live message of every run; returns the remover."""
-        with self._lock:
-            self._listeners.append(listener)
-
-        def remove() -> None:
-            with self._lock:
-                if listener in self._listeners:
-                    self._listeners.remove(listener)
-
-        return remove
-
-    def _emit(self, message: dict) -> None:
-        self.hub.publish(message)
-        for listener in list(self._listeners):
-            try:
-                listener(message)
-            except Exception:
-                log.exception("a live listener failed; removing it")
-                if listener in self._listeners:
-                    self._listeners.remove(listener)
+        return self.broadcaster.add_listener(listener)
 
     # --- starting -------------------------------------------------------------------------------
 
@@ -202,9 +185,8 @@ class RunManager:
             rig=rig,
             floor=floor,
             recorder=self.recorder,
-            hub=self.hub,
+            broadcaster=self.broadcaster,
             keeper=keeper,
-            listeners=self._listeners,
             on_end=self._on_run_end,
         )
         if hasattr(source, "on_event"):
@@ -214,7 +196,7 @@ class RunManager:
         # Announce the run BEFORE its threads start: once they run, the worker's first pose can
         # be published before a message sent after start() (a loaded machine schedules it first),
         # and a client following "the next run" must get the run message first.
-        self._emit(self.run_message(run))
+        self.broadcaster.publish(RunMessage.of_run(run))
         active.start()
         log.info("run %d started: %s", run_id, source.description or spec)
         return run
@@ -324,14 +306,7 @@ class RunManager:
         self.recorder.flush()
         with self._lock:
             self._active.pop(run_id, None)
-        message = {
-            "type": "run",
-            "run_id": run_id,
-            "status": str(status),
-            "error": error,
-            **active.counts(),
-        }
-        self._emit(message)
+        self.broadcaster.publish(RunMessage(run_id, str(status), error, **active.counts()))
         log.info("run %d %s%s", run_id, status, f": {error}" if error else "")
 
     def stop_run(self, run_id: int, *, timeout_s: float = 15.0) -> Run | None:
@@ -433,18 +408,3 @@ class RunManager:
         if not rig_path.is_file() or not floor_path.is_file():
             return None
         return load_rig(rig_path), load_floor(floor_path)
-
-    @staticmethod
-    def run_message(run: Run) -> dict:
-        """The live-stream message describing a run's stored state (type 'run')."""
-        return {
-            "type": "run",
-            "run_id": run.id,
-            "status": run.status,
-            "error": run.error,
-            "frames": run.frames,
-            "poses": run.poses,
-            "dropped": run.dropped,
-            "unreadable": run.unreadable,
-            "kept_frames": run.kept_frames,
-        }

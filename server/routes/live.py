@@ -13,6 +13,7 @@ from sqlmodel import Session
 
 from server import crud
 from server.deps import ManagerDep, SessionDep, SettingsDep
+from server.messages import RunMessage
 from server.routes.runs import get_run_or_404
 
 router = APIRouter(tags=["live"])
@@ -21,7 +22,7 @@ router = APIRouter(tags=["live"])
 @router.websocket("/ws/poses")
 async def pose_stream(websocket: WebSocket, run: Annotated[int | None, Query()] = None) -> None:
     """One JSON message per pose (the CSV fields + ``run_id``, ``type`` 'pose'), plus 'run',
-    'reanchor' and 'event' messages (see ``server.live``).  Without ``run``: the newest running run.
+    'reanchor' and 'event' messages (see ``server.messages``).  Without ``run``: the newest running run.
     The first message is the run's current state (type 'run') when the run is known."""
     app = websocket.app
     manager, hub = app.state.manager, app.state.hub
@@ -32,13 +33,13 @@ async def pose_stream(websocket: WebSocket, run: Annotated[int | None, Query()] 
         if stored is None:
             await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=f"no run {target}")
             return
-        first = manager.run_message(stored)
+        first = RunMessage.of_run(stored)
     await websocket.accept()
     subscriber = hub.subscribe(run_id=run)
     receiver = asyncio.create_task(_drain_incoming(websocket))
     try:
-        if first is not None:
-            await websocket.send_text(json.dumps(first))
+        if first is not None:  # (default separators: this message always had them, unlike the rest)
+            await websocket.send_text(json.dumps(first.to_dict()))
         while True:
             getter = asyncio.ensure_future(subscriber.get())
             done, _ = await asyncio.wait({getter, receiver}, return_when=asyncio.FIRST_COMPLETED)

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from groundgazer.floor import FloorMap
-from groundgazer.poses import Pose, PoseStatus
+from groundgazer.poses import Pose
 from groundgazer.rig import Rig
+from server.messages import LiveMessage, PoseMessage, ReanchorMessage
 
 log = logging.getLogger(__name__)
 
@@ -90,23 +91,16 @@ class LiveBuffer:
         self._revisions: dict[int, int] = {}
         self.per_run = per_run
 
-    def __call__(self, message: dict) -> None:
-        """The listener: called from a run's worker thread; quick and never raises for a bad message."""
-        kind, run_id = message.get("type"), message.get("run_id")
-        if not isinstance(run_id, int):
-            return
-        if kind == "pose":
-            try:
-                pose = _pose_from_message(message)
-            except (KeyError, TypeError, ValueError):
-                return
+    def __call__(self, message: LiveMessage) -> None:
+        """The listener: called from a run's worker thread; quick."""
+        run_id = message.run_id
+        if isinstance(message, PoseMessage):
             with self._lock:
-                self._poses.setdefault(run_id, deque(maxlen=self.per_run)).append(pose)
-        elif kind == "reanchor":
-            frame = int(message.get("frame", 0))
+                self._poses.setdefault(run_id, deque(maxlen=self.per_run)).append(message.pose)
+        elif isinstance(message, ReanchorMessage):
             with self._lock:
                 kept = [
-                    p for p in self._poses.get(run_id, ()) if p.frame >= frame
+                    p for p in self._poses.get(run_id, ()) if p.frame >= message.frame
                 ]  # earlier ones were revised
                 self._poses[run_id] = deque(kept, maxlen=self.per_run)
                 self._revisions[run_id] = self._revisions.get(run_id, 0) + 1
@@ -123,20 +117,6 @@ class LiveBuffer:
     def revision(self, run_id: int) -> int:
         with self._lock:
             return self._revisions.get(run_id, 0)
-
-
-def _pose_from_message(message: dict) -> Pose:
-    si, sj = message.get("square_i"), message.get("square_j")
-    return Pose(
-        int(message["frame"]),
-        float(message["t"]),
-        message.get("x_m"),
-        message.get("y_m"),
-        message.get("theta_deg"),
-        PoseStatus(message["status"]),
-        bool(message.get("anchored", True)),
-        None if si is None or sj is None else (int(si), int(sj)),
-    )
 
 
 class DatabaseRunData:

@@ -13,9 +13,10 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from groundgazer.geometry import SE2, wrap_deg
-from groundgazer.poses import CSV_COLUMNS
+from groundgazer.poses import CSV_COLUMNS, Pose, PoseStatus
 from server.app import create_app
 from server.live import LiveHub
+from server.messages import EventMessage, PoseMessage
 from server.settings import Settings
 from server.testing import FakeLocalizer, ServerThread, fake_source_factory, write_rig_and_floor
 
@@ -153,7 +154,7 @@ def test_hub_drops_the_oldest_messages_of_a_slow_client_only():
 
         def publish():  # a worker thread at 2 kHz
             for k in range(200):
-                hub.publish({"type": "pose", "run_id": 1, "frame": k})
+                hub.publish(PoseMessage(1, Pose(k, k / 2000, 0.0, 0.0, 0.0, PoseStatus.TRACKED)))
                 time.sleep(0.0005)
 
         await asyncio.to_thread(publish)
@@ -217,3 +218,43 @@ def test_a_stalled_websocket_client_does_not_slow_a_fast_one(tmp_path, rig_floor
     # The stalled client's backlog stays bounded on the server (the kernel's socket buffers absorb
     # the first few MB, so its drops show only in longer runs: see the hub test above and the bench).
     assert len(queued) == 2 and max(queued) <= 64
+
+
+def test_listeners_share_each_typed_message_and_a_failing_one_is_removed():
+    from server.live import Broadcaster
+
+    broadcaster = Broadcaster(LiveHub())  # an unbound hub sends nothing
+    received, failures = [], []
+
+    def failing(message):
+        failures.append(message)
+        raise RuntimeError("a broken listener")
+
+    broadcaster.add_listener(failing)
+    remove = broadcaster.add_listener(received.append)
+    first = PoseMessage(3, Pose(0, 0.0, 1.0, 2.0, 3.0, PoseStatus.MEASURED))
+    second = EventMessage(3, "disconnected", "camera:0 stopped delivering frames", 0)
+    broadcaster.publish(first)
+    broadcaster.publish(second)
+    assert received == [first, second] and received[0] is first
+    assert failures == [first]  # removed after it failed; the others still got everything
+    assert first.text is first.text  # one JSON text per message, shared
+    remove()
+    broadcaster.publish(first)
+    assert len(received) == 2
+
+
+def test_the_viser_buffer_keeps_live_poses_and_forgets_revised_ones():
+    from groundgazer.geometry import SE2
+    from server.messages import ReanchorMessage, RunMessage
+    from server.viser.data import LiveBuffer
+
+    buffer = LiveBuffer()
+    poses = [Pose(k, k / 10, 0.1 * k, 0.0, 0.0, PoseStatus.TRACKED, k >= 3) for k in range(6)]
+    for pose in poses:
+        buffer(PoseMessage(7, pose))
+    buffer(RunMessage(7, "running", None))
+    assert buffer.since(7, -1) == (poses, True)
+    buffer(ReanchorMessage(7, 3, SE2((1.0, 0.0), 90.0)))
+    assert buffer.since(7, -1) == (poses[3:], False) and buffer.revision(7) == 1
+    assert buffer.since(8, -1) == ([], False)
