@@ -21,11 +21,17 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from groundgazer.errors import SourceError
+
+if TYPE_CHECKING:
+    from groundgazer.floor import FloorMap
+    from groundgazer.rig import Rig
+    from groundgazer.sim import Simulator
 
 log = logging.getLogger(__name__)
 
@@ -63,12 +69,30 @@ def decode_image(data: bytes) -> np.ndarray | None:
     return image
 
 
+EventCallback = Callable[[str, str], None]  # (kind, message), e.g. ("disconnected", "camera:0 ...")
+
+
 class FrameSource:
-    """Base class; iterate ``frames()``, call ``close()`` (or use ``with``)."""
+    """Base class; iterate ``frames()``, call ``close()`` (or use ``with``).
+
+    What a consumer (the server) may read of any source:
+    ``live``: frames come at the source's own pace (camera, push, paced simulator), so a slow
+    consumer must drop some; ``fps`` and ``description``; ``dropped``: frames the source itself
+    discarded because its consumer fell behind; ``rig`` / ``floor``: the rig and floor map the
+    frames were made with, when the source knows them (the simulator), else None;
+    ``simulator``: the simulated drive behind the frames (its ground truth), else None;
+    ``on_event``: set it to be told of the source's events (kind, message), e.g. a camera
+    disconnecting and reconnecting.
+    """
 
     live: bool = False
     fps: float | None = None
     description: str = ""
+    dropped: int = 0
+    rig: Rig | None = None
+    floor: FloorMap | None = None
+    simulator: Simulator | None = None
+    on_event: EventCallback | None = None
 
     def frames(self) -> Iterator[SourceFrame]:
         raise NotImplementedError
@@ -180,12 +204,12 @@ class CameraSource(FrameSource):
         index: int,
         *,
         reconnect_interval_s: float = 1.0,
-        on_event: Callable[[str, str], None] | None = None,
+        on_event: EventCallback | None = None,
         open_capture: Callable[[int], cv2.VideoCapture] | None = None,
     ):
         self.index = index
         self.reconnect_interval_s = reconnect_interval_s
-        self.on_event = on_event or (lambda kind, message: None)
+        self.on_event = on_event
         self._open_capture = open_capture or (lambda i: cv2.VideoCapture(i))
         self._stop = threading.Event()
         self._capture = self._open_capture(index)
@@ -206,14 +230,18 @@ class CameraSource(FrameSource):
                 index += 1
                 continue
             self.drops += 1
-            self.on_event("disconnected", f"camera:{self.index} stopped delivering frames")
+            self._report("disconnected", f"camera:{self.index} stopped delivering frames")
             log.warning("camera:%d dropped; reconnecting", self.index)
             self._capture.release()
             while not self._stop.wait(self.reconnect_interval_s):
                 self._capture = self._open_capture(self.index)
                 if self._capture.isOpened():
-                    self.on_event("reconnected", f"camera:{self.index} is back")
+                    self._report("reconnected", f"camera:{self.index} is back")
                     break
+
+    def _report(self, kind: str, message: str) -> None:
+        if self.on_event is not None:
+            self.on_event(kind, message)
 
     def close(self) -> None:
         self._stop.set()
@@ -336,6 +364,10 @@ class SimulatorSource(FrameSource):
     ``t`` is the drive's clock (index / fps), also while rendering is slower than that.
     """
 
+    simulator: Simulator
+    rig: Rig
+    floor: FloorMap
+
     def __init__(
         self,
         *,
@@ -359,6 +391,7 @@ class SimulatorSource(FrameSource):
         if overrides:
             config = with_overrides(config, **overrides)
         self.simulator = Simulator(config, seed=seed, frames=frames)
+        self.rig, self.floor = self.simulator.rig, self.simulator.floor
         self.fps = self.simulator.fps
         self.live = realtime
         self.loop = loop
@@ -375,14 +408,6 @@ class SimulatorSource(FrameSource):
             folder = Path(cache_dir) / f"{preset}-seed{seed}-{frames}f-{digest}"
             self.cache = SimFrameCache.shared(self.simulator, folder, quality=jpeg_quality)
             self.description += ", cached"
-
-    @property
-    def rig(self):
-        return self.simulator.rig
-
-    @property
-    def floor(self):
-        return self.simulator.floor
 
     def __len__(self) -> int:
         if self.loop:
@@ -516,7 +541,7 @@ def open_source(
     sim_loop: bool = True,
     sim_cache_dir: str | Path | None = None,
     sim_overrides: dict | None = None,
-    on_event: Callable[[str, str], None] | None = None,
+    on_event: EventCallback | None = None,
 ) -> FrameSource:
     """Open ``sim`` | ``sim:PRESET`` | ``camera:N`` | ``push`` | an image folder | a video file.
 

@@ -19,12 +19,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import cv2
 import numpy as np
 
 from groundgazer.floor import FloorMap
+from groundgazer.geometry import SE2
+from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
 from groundgazer.sources import FrameSource, SourceFrame
@@ -42,7 +44,10 @@ MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
 class LocalizerLike(Protocol):
     """What the run needs of ``groundgazer.localize.Localizer``."""
 
-    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> Any: ...
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult: ...
+
+
+OverlayDrawer = Callable[[np.ndarray, FrameResult, Rig], np.ndarray]  # draw_overlay's signature
 
 
 class LatestFrame:
@@ -124,9 +129,7 @@ class ActiveRun:
         self.anchored_at_frame: int | None = None
         self._stop = threading.Event()
         self._latest_lock = threading.Lock()
-        self._latest: tuple[np.ndarray, Any] | None = (
-            None  # (image, FrameResult) of the newest frame
-        )
+        self._latest: tuple[np.ndarray, FrameResult] | None = None  # of the newest frame
         self._latest_seq = 0
         self._jpeg: tuple[int, float, bytes] | None = None  # (seq, monotonic time, bytes)
         self._jpeg_lock = threading.Lock()
@@ -214,9 +217,10 @@ class ActiveRun:
         if frame.restart:  # the drive started over: tracking from the previous frame would mislead
             self.localizer = self.make_localizer()
         started = time.perf_counter()
+        result: FrameResult | None
         try:
             result = self.localizer.process(frame.image, t=frame.t, frame=frame.index)
-            pose: Pose = result.pose
+            pose = result.pose
             counters.errors = 0
         except Exception as exc:
             counters.errors += 1
@@ -244,9 +248,9 @@ class ActiveRun:
         counters.last_frame, counters.last_status = pose.frame, str(pose.status)
 
         self.recorder.add_pose(self.run_id, pose)
-        correction = getattr(result, "anchor_correction", None)
+        correction = result.anchor_correction if result is not None else None
         anchored_now = correction is not None
-        if anchored_now:
+        if correction is not None:
             self._reanchor(pose.frame, correction)
         reason = self.keeper.reason(frame, pose, anchored_now=anchored_now)
         if reason is not None:
@@ -260,7 +264,7 @@ class ActiveRun:
         self.broadcaster.publish(PoseMessage(self.run_id, pose))
         self._update_counts()
 
-    def _reanchor(self, frame: int, correction) -> None:
+    def _reanchor(self, frame: int, correction: SE2) -> None:
         """The localizer anchored at ``frame``: revise the stored unanchored poses before it
         (after a restart only those since the restart are unanchored) and announce it."""
         self.recorder.revise(self.run_id, correction, before_frame=frame, floor=self.floor)
@@ -290,9 +294,7 @@ class ActiveRun:
 
     @property
     def dropped(self) -> int:
-        return (self.mailbox.dropped if self.mailbox is not None else 0) + int(
-            getattr(self.source, "dropped", 0)
-        )
+        return (self.mailbox.dropped if self.mailbox is not None else 0) + self.source.dropped
 
     def counts(self) -> dict[str, int]:
         c = self.counters
@@ -325,7 +327,7 @@ class ActiveRun:
             ws_clients=ws_clients,
         )
 
-    def live_jpeg(self, *, max_hz: float, width: int, draw: Callable | None) -> bytes | None:
+    def live_jpeg(self, *, max_hz: float, width: int, draw: OverlayDrawer | None) -> bytes | None:
         """The newest frame with the detection overlay as JPEG; re-encoded at most ``max_hz`` times
         per second (otherwise the cached bytes).  None before the first frame."""
         with self._jpeg_lock:

@@ -33,9 +33,11 @@ from sqlmodel import Session
 
 from groundgazer.errors import GroundGazerError, SourceError
 from groundgazer.floor import FloorMap, load_floor, save_floor
+from groundgazer.localize import Localizer
+from groundgazer.localize.overlay import draw_overlay
 from groundgazer.poses import write_poses_csv
 from groundgazer.rig import Rig, load_rig, save_rig
-from groundgazer.sources import FrameSource, PushSource, SimulatorSource, SourceFrame, open_source
+from groundgazer.sources import FrameSource, PushSource, SourceFrame, open_source
 from server import crud
 from server.active_run import ActiveRun, LocalizerLike, finish_fields
 from server.keeper import FrameKeeper
@@ -62,8 +64,6 @@ def is_path_spec(spec: str) -> bool:
 
 
 def default_localizer_factory(rig: Rig, floor: FloorMap) -> LocalizerLike:
-    from groundgazer.localize import Localizer
-
     return Localizer(rig, floor)
 
 
@@ -72,14 +72,6 @@ def _tupled(overrides: dict) -> dict:
     return {
         key: tuple(value) if isinstance(value, list) else value for key, value in overrides.items()
     }
-
-
-def _overlay_drawer() -> Callable | None:
-    try:
-        from groundgazer.localize.overlay import draw_overlay
-    except ImportError:
-        return None
-    return draw_overlay
 
 
 class RunManager:
@@ -103,7 +95,6 @@ class RunManager:
         self._lock = threading.RLock()
         self._active: dict[int, ActiveRun] = {}
         self.broadcaster = Broadcaster(hub)
-        self._draw = _overlay_drawer()
         hub.newest_run = self.newest_running_id
         self._rig_floor_cache: dict[int, tuple[Rig, FloorMap]] = {}
 
@@ -189,8 +180,7 @@ class RunManager:
             keeper=keeper,
             on_end=self._on_run_end,
         )
-        if hasattr(source, "on_event"):
-            source.on_event = active.source_event
+        source.on_event = active.source_event  # (sources without events never call it)
         with self._lock:
             self._active[run_id] = active
         # Announce the run BEFORE its threads start: once they run, the worker's first pose can
@@ -233,7 +223,6 @@ class RunManager:
         floor_text = request.floor or (
             str(settings.default_floor) if settings.default_floor else None
         )
-        simulated = isinstance(source, SimulatorSource) or hasattr(source, "simulator")
         rig_file = (
             checked_path(rig_text, kind="file", what="rig", settings=settings) if rig_text else None
         )
@@ -242,19 +231,19 @@ class RunManager:
             if floor_text
             else None
         )
-        if simulated:
-            rig = load_rig(rig_file) if rig_file else getattr(source, "rig")  # noqa: B009
-            floor = load_floor(floor_file) if floor_file else getattr(source, "floor")  # noqa: B009
-            return rig, floor, rig_file, floor_file
-        if rig_file is None:
+        # Files given win; a source that knows its rig and floor (the simulator) needs none.
+        if rig_file is None and source.rig is None:
             raise InputError(
                 f"rig: needed for source {request.source!r} (the rig.yaml of the camera)"
             )
-        if floor_file is None:
+        if floor_file is None and source.floor is None:
             raise InputError(
                 f"floor: needed for source {request.source!r} (the floor.yaml of the floor)"
             )
-        return load_rig(rig_file), load_floor(floor_file), rig_file, floor_file
+        rig = load_rig(rig_file) if rig_file is not None else source.rig
+        floor = load_floor(floor_file) if floor_file is not None else source.floor
+        assert rig is not None and floor is not None  # (checked above)
+        return rig, floor, rig_file, floor_file
 
     def _save_run_inputs(
         self,
@@ -277,7 +266,7 @@ class RunManager:
             shutil.copyfile(floor_file, run_dir / "floor.yaml")
         else:
             save_floor(floor, run_dir / "floor.yaml")
-        simulator = getattr(source, "simulator", None)
+        simulator = source.simulator
         if simulator is not None:  # the drive's truth, for scoring the run
             try:
                 write_poses_csv(
@@ -369,7 +358,7 @@ class RunManager:
         return active.live_jpeg(
             max_hz=self.settings.live_jpeg_max_hz,
             width=self.settings.live_jpeg_width,
-            draw=self._draw,
+            draw=draw_overlay,
         )
 
     def push_frame(

@@ -18,31 +18,18 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import SE2, wrap_deg
+from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
 from groundgazer.sources import FrameSource, SourceFrame, open_source
 
 FAKE_FPS = 10.0
 FAKE_CORRECTION = SE2((0.5, -0.25), 90.0)
-
-
-@dataclass(frozen=True)
-class FakeResult:
-    """The parts of ``groundgazer.localize.FrameResult`` the server reads."""
-
-    pose: Pose
-    crosshair_px: np.ndarray | None = None
-    corners_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    square_corners_px: np.ndarray | None = None
-    markers: tuple = ()
-    timings_ms: dict = field(default_factory=dict)
-    anchor_correction: SE2 | None = None
 
 
 def fake_pose(frame: int, t: float, *, anchored: bool = True) -> Pose:
@@ -58,15 +45,6 @@ def fake_pose(frame: int, t: float, *, anchored: bool = True) -> Pose:
         anchored,
         (int(x_m * 6), int(y_m * 6)),
     )
-
-
-def _make_result(pose: Pose, anchor_correction: SE2 | None = None):
-    """A real ``FrameResult`` when the localizer package is there (so the overlay can draw it)."""
-    try:
-        from groundgazer.localize.result import FrameResult
-    except ImportError:
-        return FakeResult(pose, anchor_correction=anchor_correction)
-    return FrameResult(pose=pose, anchor_correction=anchor_correction)
 
 
 class FakeLocalizer:
@@ -89,21 +67,23 @@ class FakeLocalizer:
         """A ``localizer_factory`` for ``create_app``."""
         return lambda rig, floor: cls(rig, floor, **kwargs)
 
-    def process(self, image: np.ndarray | None, *, t: float, frame: int):
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult:
         self.calls += 1
         if self.delay_s:
             time.sleep(self.delay_s)
         if image is None:
             anchored = self.anchor_at is None or frame >= self.anchor_at
-            return _make_result(Pose(frame, t, None, None, None, PoseStatus.UNREADABLE, anchored))
+            return FrameResult(
+                pose=Pose(frame, t, None, None, None, PoseStatus.UNREADABLE, anchored)
+            )
         if self.anchor_at is None:
-            return _make_result(fake_pose(frame, t))
+            return FrameResult(pose=fake_pose(frame, t))
         if frame < self.anchor_at:
-            return _make_result(fake_pose(frame, t, anchored=False))
+            return FrameResult(pose=fake_pose(frame, t, anchored=False))
         pose = fake_pose(frame, t)
         correction = None if self._anchored else FAKE_CORRECTION
         self._anchored = True
-        return _make_result(pose, correction)
+        return FrameResult(pose=pose, anchor_correction=correction)
 
 
 def fake_image(index: int, *, width: int = 64, height: int = 48) -> np.ndarray:
