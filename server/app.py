@@ -2,26 +2,25 @@
 
 Lifespan: open the database (WAL) and create missing tables (ours and the
 labeler's), mark runs a crash left 'running' as 'interrupted', start the run
-manager (and the run of ``settings.start_source``), start the viser scene when
-the ``server/viser/`` package exists and ``settings.viser_enabled``; on shutdown stop
-them in reverse order (active runs become 'stopped', every pending pose is written).
+manager (and the run of ``settings.start_source``), start the viser scene unless
+``settings.viser_enabled`` is off; on shutdown stop them in reverse order (active runs
+become 'stopped', every pending pose is written).
 
-Routers: one module per resource in ``server/routes/`` exposing ``router``;
-``ROUTE_MODULES`` lists them, modules that do not exist (yet) are skipped.
-``app.state`` holds ``settings``, ``engine``, ``hub``, ``manager``, ``viser``.
+Routers: one module per resource in ``server/routes/`` exposing ``router``, all in
+``ROUTERS``.  ``app.state`` holds ``settings``, ``engine``, ``hub``, ``manager``, ``viser``
+(the ``ViserHandle``, None when the 3D view is off).
 """
 
 from __future__ import annotations
 
 import asyncio
-import importlib
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
-from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlmodel import Session
 
@@ -31,43 +30,34 @@ from server import crud
 from server.db import create_db_engine, init_db
 from server.live import LiveHub
 from server.models import RunCreate
+from server.routes import frames, health, labels, live, pages, poses, push, runs, scores
 from server.runner import LocalizerFactory, RunManager, SourceFactory
 from server.security import require_token_for_writes
 from server.settings import Settings
+from server.viser import ViserHandle, start_viser
 
 log = logging.getLogger(__name__)
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 # Order matters only for the OpenAPI page.
-ROUTE_MODULES = ("health", "runs", "poses", "frames", "live", "push", "labels", "scores", "pages")
-# Pages served from static/ unless server/routes/pages.py takes them over.
-PAGES = {"/": "index.html", "/label": "label.html", "/score": "score.html"}
+ROUTERS = (
+    health.router,
+    runs.router,
+    poses.router,
+    frames.router,
+    live.router,
+    push.router,
+    labels.router,
+    scores.router,
+    pages.router,
+)
 
 
-def _import_route_module(name: str):
-    module_name = f"server.routes.{name}"
-    try:
-        return importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name != module_name:
-            raise
-        return None
-
-
-def _start_viser(settings: Settings, manager: RunManager):
+def _start_viser(settings: Settings, manager: RunManager) -> ViserHandle | None:
+    """The viser 3D view, unless the settings switch it off."""
     if not settings.viser_enabled:
         return None
-    try:
-        viser_scene = importlib.import_module("server.viser")
-    except ModuleNotFoundError as exc:
-        if exc.name != "server.viser":
-            raise
-        return None
-    try:
-        return viser_scene.start_viser(settings, manager)
-    except Exception:  # the 3D view is optional; the server must still come up
-        log.exception("viser scene could not start; continuing without it")
-        return None
+    return start_viser(settings, manager)
 
 
 def _make_lifespan(
@@ -142,42 +132,8 @@ def create_app(
     async def _user_error(_request: Request, exc: GroundGazerError) -> JSONResponse:
         return JSONResponse(status_code=400, content={"detail": str(exc)})
 
-    for name in ROUTE_MODULES:
-        module = _import_route_module(name)
-        if module is not None:
-            app.include_router(module.router)
-
-    static_dir = STATIC_DIR
-    if static_dir.is_dir():
-        app.mount("/static", StaticFiles(directory=static_dir), name="static")
-    if _import_route_module("pages") is None:
-        _add_static_pages(app, static_dir)
+    for router in ROUTERS:
+        app.include_router(router)
+    if STATIC_DIR.is_dir():
+        app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     return app
-
-
-def _add_static_pages(app: FastAPI, static_dir: Path) -> None:
-    """``/`` -> static/index.html etc. (when the file exists; ``/`` falls back to a small page)."""
-    for route_path, file_name in PAGES.items():
-        app.add_api_route(
-            route_path,
-            _page_endpoint(static_dir / file_name, fallback=route_path == "/"),
-            methods=["GET"],
-            include_in_schema=False,
-            response_class=HTMLResponse,
-        )
-
-
-def _page_endpoint(path: Path, *, fallback: bool):
-    def page():
-        if path.is_file():
-            return FileResponse(path, media_type="text/html")
-        if fallback:
-            return HTMLResponse(_FALLBACK_INDEX)
-        return HTMLResponse(f"<p>{path.name} is not installed</p>", status_code=404)
-
-    return page
-
-
-_FALLBACK_INDEX = """<!doctype html><meta charset="utf-8"><title>GroundGazer</title>
-<h1>GroundGazer</h1><p>The dashboard is not installed. API: <a href="/docs">/docs</a>,
-runs: <a href="/api/runs">/api/runs</a>.</p>"""

@@ -9,7 +9,6 @@ threads read); SQLite serialises writers, ``busy_timeout`` makes them wait.
 
 from __future__ import annotations
 
-import importlib
 import logging
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,14 +16,15 @@ from pathlib import Path
 from sqlalchemy import Engine, event
 from sqlmodel import Session, SQLModel, create_engine
 
+from server import label_models, models
+
 log = logging.getLogger(__name__)
 
 BUSY_TIMEOUT_MS = 30_000
 CACHE_KIB = 64 * 1024  # page cache per connection
 
-# Modules whose tables live in this database; optional ones are imported when they exist.
-TABLE_MODULES = ("server.models",)
-OPTIONAL_TABLE_MODULES = ("server.label_models",)
+# The modules whose tables live in this database: imported so that SQLModel.metadata knows them.
+TABLE_MODULES = (models, label_models)
 
 
 def create_db_engine(db_path: str | Path) -> Engine:
@@ -52,28 +52,10 @@ def create_db_engine(db_path: str | Path) -> Engine:
     return engine
 
 
-def import_table_modules() -> list[str]:
-    """Import every module that defines tables so ``SQLModel.metadata`` knows them; returns their names."""
-    loaded = []
-    for name in TABLE_MODULES:
-        importlib.import_module(name)
-        loaded.append(name)
-    for name in OPTIONAL_TABLE_MODULES:
-        try:
-            importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:
-                raise
-            continue
-        loaded.append(name)
-    return loaded
-
-
 def init_db(engine: Engine) -> None:
     """Create missing tables (ours and the labeler's); existing data is kept."""
-    loaded = import_table_modules()
     SQLModel.metadata.create_all(engine)
-    log.debug("database ready (%s)", ", ".join(loaded))
+    log.debug("database ready (%s)", ", ".join(m.__name__ for m in TABLE_MODULES))
 
 
 def session_scope(engine: Engine) -> Iterator[Session]:

@@ -143,7 +143,7 @@ _csv_rows = _compile(CSV_ROWS_SOURCE, "csv_rows")
 
 # tum_text unpacks the first five fields by position (DESIGN: fields that landed stay in place).
 if POSE_FIELD_NAMES[:5] != ("frame", "t", "x_m", "y_m", "theta_deg"):
-    raise ImportError(f"server.pose_text: unexpected first pose fields {POSE_FIELD_NAMES[:5]}")
+    raise RuntimeError(f"server.pose_text: unexpected first pose fields {POSE_FIELD_NAMES[:5]}")
 
 
 # --- the renderers --------------------------------------------------------------------------------

@@ -212,7 +212,7 @@ class RunManager:
             )
         except GroundGazerError:
             raise
-        except (ImportError, ValueError, OSError) as exc:
+        except (ValueError, OSError) as exc:
             raise SourceError(f"{spec}: cannot open: {exc}") from exc
 
     def _resolve_rig_and_floor(

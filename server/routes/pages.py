@@ -15,6 +15,7 @@ from fastapi.responses import FileResponse, HTMLResponse
 from groundgazer.floor import floor_to_dict
 from server.deps import ManagerDep, SessionDep, SettingsDep
 from server.routes.runs import get_run_or_404
+from server.viser import ViserHandle
 
 router = APIRouter()
 
@@ -60,11 +61,7 @@ def run_floor(run_id: int, session: SessionDep, manager: ManagerDep) -> dict:
 @router.get("/api/viser", tags=["pages"])
 def viser_info(request: Request, settings: SettingsDep) -> dict:
     """``{"enabled": bool, "port": int | None}``: the viser 3D view is served on this port of the same host."""
-    handle = getattr(request.app.state, "viser", None)
+    handle: ViserHandle | None = request.app.state.viser
     if handle is None:
         return {"enabled": False, "port": None, "configured": settings.viser_enabled}
-    return {
-        "enabled": True,
-        "port": int(getattr(handle, "port", settings.viser_port)),
-        "configured": True,
-    }
+    return {"enabled": True, "port": handle.port, "configured": True}

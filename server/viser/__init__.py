@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import viser
 
@@ -46,6 +46,10 @@ from server.viser.geometry import (
     yaw_wxyz,
 )
 from server.viser.scene import CHUNK_SEGMENTS, TRAJECTORY_Z_M, Track, TrajectoryScene
+
+if TYPE_CHECKING:
+    from server.runner import RunManager
+    from server.settings import Settings
 
 __all__ = [
     "AUTO_CHOICE",
@@ -103,7 +107,9 @@ class ViserHandle:
             close()
 
 
-def start_viser(settings: Any, manager: Any = None, *, data: RunData | None = None) -> ViserHandle:
+def start_viser(
+    settings: Settings, manager: RunManager | None = None, *, data: RunData | None = None
+) -> ViserHandle:
     """Start the viser server on ``settings.host:settings.viser_port`` and the follower thread.
 
     ``manager`` is the app's ``server.runner.RunManager``: its engine, its

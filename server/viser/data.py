@@ -11,12 +11,24 @@ import logging
 import threading
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from groundgazer.floor import FloorMap
+from sqlmodel import Session, col, select
+
+from groundgazer.errors import GroundGazerError
+from groundgazer.floor import FloorMap, load_floor
 from groundgazer.poses import Pose
-from groundgazer.rig import Rig
+from groundgazer.rig import Rig, load_rig
+from labeler import consensus_poses
+from server import crud
+from server.db import create_db_engine
+from server.label_models import label_records
 from server.messages import LiveMessage, PoseMessage, ReanchorMessage
+from server.models import PoseRow
+
+if TYPE_CHECKING:
+    from server.runner import RunManager
+    from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -128,17 +140,13 @@ class DatabaseRunData:
     ``pose_flush_interval_s`` late).
     """
 
-    def __init__(self, settings: Any, manager: Any = None) -> None:
-        from server.db import create_db_engine
-
+    def __init__(self, settings: Settings, manager: RunManager | None = None) -> None:
         self.settings = settings
         self.manager = manager
-        engine = getattr(manager, "engine", None)
-        self._own_engine = engine is None
-        self.engine = engine if engine is not None else create_db_engine(settings.db_path)
+        self._own_engine = manager is None
+        self.engine = create_db_engine(settings.db_path) if manager is None else manager.engine
         self.live = LiveBuffer()
-        add_listener = getattr(manager, "add_listener", None)
-        self._remove_listener = add_listener(self.live) if add_listener is not None else None
+        self._remove_listener = manager.add_listener(self.live) if manager is not None else None
         self._files: dict[int, tuple[Rig | None, FloorMap | None]] = {}
 
     def close(self) -> None:
@@ -148,10 +156,6 @@ class DatabaseRunData:
             self.engine.dispose()
 
     def list_runs(self) -> list[RunSummary]:
-        from sqlmodel import Session
-
-        from server import crud
-
         with Session(self.engine) as session:
             runs, _ = crud.list_runs(session, limit=200)
             return [
@@ -171,11 +175,6 @@ class DatabaseRunData:
         return stored
 
     def _stored_poses(self, run_id: int, *, after_frame: int, limit: int) -> list[Pose]:
-        from sqlmodel import Session, col, select
-
-        from server import crud
-        from server.models import PoseRow
-
         with Session(self.engine) as session:
             rows = session.exec(
                 select(PoseRow)
@@ -192,10 +191,6 @@ class DatabaseRunData:
         """The run's rig and floor from its folder (cached once found; a run just started may not have them yet)."""
         if run_id in self._files:
             return self._files[run_id]
-        from groundgazer.errors import GroundGazerError
-        from groundgazer.floor import load_floor
-        from groundgazer.rig import load_rig
-
         found: tuple[Rig | None, FloorMap | None] = (None, None)
         try:
             pair = self.manager.rig_and_floor(run_id) if self.manager is not None else None
@@ -222,13 +217,6 @@ class DatabaseRunData:
 
     def labels(self, run_id: int) -> list[LabelMark]:
         """The consensus label of each labelled frame (the labeler's rule, as ``/score`` uses it)."""
-        try:
-            from labeler import consensus_poses
-            from server.label_models import label_records
-        except ImportError:
-            return []
-        from sqlmodel import Session
-
         with Session(self.engine) as session:
             records = label_records(session, run_id=run_id)
         return [

@@ -17,9 +17,6 @@ import pytest
 
 from server.testing import free_port
 
-pytest.importorskip("groundgazer.sim")
-pytest.importorskip("groundgazer.localize")
-
 
 @pytest.mark.slow
 def test_demo_serves_the_dashboard_and_streams_poses_that_are_stored(tmp_path):

@@ -270,7 +270,6 @@ def test_camera_disconnects_are_recorded_as_run_events(tmp_path, rig_floor):
 
 
 def test_a_rig_without_topdown_calibration_is_refused_by_the_real_localizer(tmp_path):
-    pytest.importorskip("groundgazer.localize")
     from dataclasses import replace
 
     from groundgazer.floor import default_floor, save_floor

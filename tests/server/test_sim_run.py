@@ -10,9 +10,6 @@ from groundgazer.poses import read_poses_csv
 from server.app import create_app
 from server.settings import Settings
 
-pytest.importorskip("groundgazer.sim")
-pytest.importorskip("groundgazer.localize")
-
 SMALL_SIM = {"image_size": [640, 400], "supersampling": 2}
 FRAMES = 10
 

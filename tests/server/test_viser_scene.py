@@ -6,6 +6,7 @@ import socket
 
 import numpy as np
 import pytest
+import viser
 
 from groundgazer.camera import CameraModel
 from groundgazer.floor import FloorMap, Marker, default_floor
@@ -22,8 +23,6 @@ from server.viser import (
     floor_meshes,
     marker_geometry,
 )
-
-viser = pytest.importorskip("viser")
 
 
 def free_port() -> int:
