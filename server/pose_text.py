@@ -24,6 +24,7 @@ import io
 import json
 import keyword
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from groundgazer.poses import (
     CSV_COLUMNS,
@@ -91,16 +92,24 @@ def _literal(text: str) -> str:
     )
 
 
+# What the generated loops may call besides builtins (bound as default arguments: local lookups).
+_HELPERS = {
+    "_status_json": {str(s): json.dumps(str(s)) for s in PoseStatus},
+    "_json_dumps": json.dumps,
+}
+
+
 def _row_loop(name: str, row_fstring: str, *, prologue: Sequence[str] = ()) -> str:
     """Source of ``def name(rows) -> list[str]``: ``row_fstring`` per row, the row unpacked into
     variables named like the fields."""
     for field in POSE_FIELDS:
-        if not field.name.isidentifier() or keyword.iskeyword(field.name):
+        if not field.name.isidentifier() or keyword.iskeyword(field.name) or field.name in _HELPERS:
             raise ValueError(f"pose field {field.name!r}: not usable as a variable name")
     body = [*prologue, f"append(f'{row_fstring}')"]
+    helpers = "".join(f", {helper}={helper}" for helper in _HELPERS)
     return "\n".join(
         [
-            f"def {name}(rows):",
+            f"def {name}(rows{helpers}):",
             "    texts = []",
             "    append = texts.append",
             f"    for {', '.join(POSE_FIELD_NAMES)} in rows:",
@@ -128,10 +137,7 @@ def _csv_rows_source() -> str:
 
 
 def _compile(source: str, name: str) -> Callable[[Sequence[Sequence]], list[str]]:
-    namespace: dict = {
-        "_status_json": {str(s): json.dumps(str(s)) for s in PoseStatus},
-        "_json_dumps": json.dumps,
-    }
+    namespace: dict[str, Any] = dict(_HELPERS)
     exec(compile(source, f"<server.pose_text {name}>", "exec"), namespace)  # noqa: S102
     return namespace[name]
 
@@ -156,7 +162,7 @@ def poses_json(rows: Sequence[Sequence], count: int) -> str:
     inf / nan, which is not JSON: then ``json.dumps`` refuses the page with a ValueError, as
     JSONResponse always did.
     """
-    text = '{"data":[' + ",".join(_json_rows(rows)) + '],"count":' + str(count) + "}"
+    text = f'{{"data":[{",".join(_json_rows(rows))}],"count":{count}}}'
     if "inf" in text or "nan" in text:  # a non-finite float (or an odd status): json.dumps decides
         data = [dict(zip(POSE_FIELD_NAMES, row, strict=True)) for row in rows]
         text = json.dumps({"data": data, "count": count}, allow_nan=False, separators=(",", ":"))
