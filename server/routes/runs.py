@@ -32,8 +32,8 @@ def run_public(run: Run, manager: RunManager) -> RunPublic:
         for key, value in active.counts().items():
             setattr(public, key, value)
         live = manager.stats(public.id)
-        if isinstance(live, dict) and "dropped" in live:
-            public.dropped = live["dropped"]  # one reading, so the two never disagree mid-run
+        if live is not None:
+            public.dropped = live.dropped  # one reading, so the two never disagree mid-run
         public.live = live
     return public
 
