@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -39,11 +40,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from groundgazer.poses import Pose, PoseStatus  # noqa: E402
 from server import crud  # noqa: E402
+from server.crud import PoseQuery  # noqa: E402
 from server.db import create_db_engine, init_db  # noqa: E402
+from server.messages import PoseMessage  # noqa: E402
 from server.recorder import Recorder  # noqa: E402
 from server.testing import ServerThread, fake_app  # noqa: E402
 
 RATE_HZ_DEFAULT = 30.0
+
+
+@dataclass(frozen=True)
+class TimedPoseMessage(PoseMessage):
+    """A pose message with its publish time (``time.perf_counter()``) for the fan-out latency."""
+
+    sent: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {**super().to_dict(), "sent": self.sent}
 
 
 def synthetic_poses(count: int, *, rate_hz: float = RATE_HZ_DEFAULT, start: int = 0) -> list[Pose]:
@@ -118,16 +131,16 @@ def bench_history(
     starts = [rng.uniform(0, span_s - 60) for _ in range(windows)]
     crud_ms = []
     with Session(engine) as session:
-        crud.query_pose_dicts(session, run_id=run_id, start=0, end=60)  # warm the cache
+        crud.query_pose_dicts(session, PoseQuery(run_id, 0, 60, limit=1000))  # warm the cache
         for start in starts:
             t0 = time.perf_counter()
             rows, total = crud.query_pose_dicts(
-                session, run_id=run_id, start=start, end=start + 60, limit=1000
+                session, PoseQuery(run_id, start, start + 60, limit=1000)
             )
             crud_ms.append((time.perf_counter() - t0) * 1000)
             assert len(rows) == 1000 and total >= 1799, (len(rows), total)
         t0 = time.perf_counter()
-        _, total = crud.query_pose_dicts(session, run_id=run_id, limit=1000)
+        _, total = crud.query_pose_dicts(session, PoseQuery(run_id, limit=1000))
         whole_ms = (time.perf_counter() - t0) * 1000
         assert total == count
     engine.dispose()
@@ -181,25 +194,19 @@ def bench_exports(
 ) -> dict[str, float]:
     """Whole-history reads of one run: in the server process (what the route handlers compute)
     and over HTTP."""
-    from server.routes.poses import (
-        CSV_HEADER,
-        TUM_HEADER,
-        csv_lines,
-        export_chunks,
-        poses_json,
-        tum_text,
-    )
+    from server.pose_text import CSV_HEADER, TUM_HEADER, csv_lines, poses_json, tum_text
+    from server.routes.poses import export_chunks
 
     engine = create_db_engine(db_path)
 
     def json_in_process() -> None:
         with Session(engine) as session:
-            rows, total = crud.query_pose_rows(session, run_id=run_id, limit=json_rows)
+            rows, total = crud.query_pose_rows(session, PoseQuery(run_id, limit=json_rows))
             assert len(rows) == json_rows and total == count
             poses_json(rows, total)
 
     def export_in_process(header: str, render) -> None:
-        for _ in export_chunks(engine, run_id, None, None, header=header, render=render):
+        for _ in export_chunks(engine, PoseQuery(run_id), header=header, render=render):
             pass
 
     result = {
@@ -285,14 +292,7 @@ def bench_fanout(
     for k in range(expected):
         t_next += period
         time.sleep(max(0.0, t_next - time.perf_counter()))
-        hub.publish(
-            {
-                "type": "pose",
-                "run_id": run_id,
-                **synthetic_poses(1, start=k)[0].to_json(),
-                "sent": time.perf_counter(),
-            }
-        )
+        hub.publish(TimedPoseMessage(run_id, synthetic_poses(1, start=k)[0], time.perf_counter()))
     thread.join()
     latencies = result["latencies"]
     received = [len(x) for x in latencies]

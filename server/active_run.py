@@ -3,8 +3,9 @@
 Data flow: source -> (live sources: reader thread -> ``LatestFrame`` mailbox that
 keeps only the newest frame and counts the ones it replaced) -> worker thread
 (``localizer.process``, off the event loop; OpenCV releases the GIL) -> recorder
-(database, batched), hub (WebSocket clients), listeners (e.g. the viser scene),
-frame keeper (JPEGs on disk), live view (latest frame + result for ``live.jpg``).
+(database, batched), broadcaster (typed live messages to WebSocket clients and listeners
+such as the viser scene), frame keeper (JPEGs on disk), live view (latest frame + result
+for ``live.jpg``).
 
 Recorded sources (folder, video, non-paced simulator) are iterated by the worker
 directly: every frame is processed, and the run finishes at the end.
@@ -18,17 +19,20 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import cv2
 import numpy as np
 
 from groundgazer.floor import FloorMap
+from groundgazer.geometry import SE2
+from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
 from groundgazer.sources import FrameSource, SourceFrame
 from server.keeper import FrameKeeper
-from server.live import LiveHub
+from server.live import Broadcaster
+from server.messages import EventMessage, PoseMessage, ReanchorMessage
 from server.models import LiveStats, RunStatus, utc_now
 from server.recorder import Recorder
 
@@ -40,10 +44,10 @@ MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
 class LocalizerLike(Protocol):
     """What the run needs of ``groundgazer.localize.Localizer``."""
 
-    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> Any: ...
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult: ...
 
 
-Listener = Callable[[dict], None]
+OverlayDrawer = Callable[[np.ndarray, FrameResult, Rig], np.ndarray]  # draw_overlay's signature
 
 
 class LatestFrame:
@@ -93,11 +97,6 @@ class RunCounters:
     last_status: str | None = None
 
 
-def pose_message(run_id: int, pose: Pose) -> dict:
-    """The WebSocket message of one pose: the CSV fields, ``run_id`` and ``type`` 'pose'."""
-    return {"type": "pose", "run_id": run_id, **pose.to_json()}
-
-
 class ActiveRun:
     """Threads and live state of one run.  Created and stopped by ``RunManager``."""
 
@@ -111,9 +110,8 @@ class ActiveRun:
         rig: Rig,
         floor: FloorMap,
         recorder: Recorder,
-        hub: LiveHub,
+        broadcaster: Broadcaster,
         keeper: FrameKeeper,
-        listeners: list[Listener],
         on_end: Callable[[ActiveRun, RunStatus, str | None], None],
     ):
         self.run_id = run_id
@@ -123,18 +121,15 @@ class ActiveRun:
         self.rig = rig
         self.floor = floor
         self.recorder = recorder
-        self.hub = hub
+        self.broadcaster = broadcaster
         self.keeper = keeper
-        self.listeners = listeners
         self.on_end = on_end
         self.counters = RunCounters()
         self.mailbox = LatestFrame() if source.live else None
         self.anchored_at_frame: int | None = None
         self._stop = threading.Event()
         self._latest_lock = threading.Lock()
-        self._latest: tuple[np.ndarray, Any] | None = (
-            None  # (image, FrameResult) of the newest frame
-        )
+        self._latest: tuple[np.ndarray, FrameResult] | None = None  # of the newest frame
         self._latest_seq = 0
         self._jpeg: tuple[int, float, bytes] | None = None  # (seq, monotonic time, bytes)
         self._jpeg_lock = threading.Lock()
@@ -222,9 +217,10 @@ class ActiveRun:
         if frame.restart:  # the drive started over: tracking from the previous frame would mislead
             self.localizer = self.make_localizer()
         started = time.perf_counter()
+        result: FrameResult | None
         try:
             result = self.localizer.process(frame.image, t=frame.t, frame=frame.index)
-            pose: Pose = result.pose
+            pose = result.pose
             counters.errors = 0
         except Exception as exc:
             counters.errors += 1
@@ -252,9 +248,9 @@ class ActiveRun:
         counters.last_frame, counters.last_status = pose.frame, str(pose.status)
 
         self.recorder.add_pose(self.run_id, pose)
-        correction = getattr(result, "anchor_correction", None)
+        correction = result.anchor_correction if result is not None else None
         anchored_now = correction is not None
-        if anchored_now:
+        if correction is not None:
             self._reanchor(pose.frame, correction)
         reason = self.keeper.reason(frame, pose, anchored_now=anchored_now)
         if reason is not None:
@@ -265,10 +261,10 @@ class ActiveRun:
             with self._latest_lock:
                 self._latest = (frame.image, result)
                 self._latest_seq += 1
-        self._emit(pose_message(self.run_id, pose))
+        self.broadcaster.publish(PoseMessage(self.run_id, pose))
         self._update_counts()
 
-    def _reanchor(self, frame: int, correction) -> None:
+    def _reanchor(self, frame: int, correction: SE2) -> None:
         """The localizer anchored at ``frame``: revise the stored unanchored poses before it
         (after a restart only those since the restart are unanchored) and announce it."""
         self.recorder.revise(self.run_id, correction, before_frame=frame, floor=self.floor)
@@ -281,15 +277,7 @@ class ActiveRun:
             f"({tx:.4f}, {ty:.4f}) m, {correction.angle_deg:.2f} deg"
         )
         self._event("reanchored", message, frame)
-        self._emit(
-            {
-                "type": "reanchor",
-                "run_id": self.run_id,
-                "frame": frame,
-                "translation_m": [float(tx), float(ty)],
-                "angle_deg": float(correction.angle_deg),
-            }
-        )
+        self.broadcaster.publish(ReanchorMessage(self.run_id, frame, correction))
 
     def source_event(self, kind: str, message: str) -> None:
         """Called by the source (e.g. camera disconnected / reconnected), from its thread."""
@@ -297,25 +285,7 @@ class ActiveRun:
 
     def _event(self, kind: str, message: str, frame: int | None) -> None:
         self.recorder.add_event(self.run_id, kind, message, frame=frame)
-        self._emit(
-            {
-                "type": "event",
-                "run_id": self.run_id,
-                "kind": kind,
-                "message": message,
-                "frame": frame,
-            }
-        )
-
-    def _emit(self, message: dict) -> None:
-        self.hub.publish(message)
-        for listener in list(self.listeners):
-            try:
-                listener(message)
-            except Exception:
-                log.exception("run %d: a live listener failed; removing it", self.run_id)
-                if listener in self.listeners:
-                    self.listeners.remove(listener)
+        self.broadcaster.publish(EventMessage(self.run_id, kind, message, frame))
 
     def _update_counts(self) -> None:
         self.recorder.update_run(self.run_id, **self.counts())
@@ -324,9 +294,7 @@ class ActiveRun:
 
     @property
     def dropped(self) -> int:
-        return (self.mailbox.dropped if self.mailbox is not None else 0) + int(
-            getattr(self.source, "dropped", 0)
-        )
+        return (self.mailbox.dropped if self.mailbox is not None else 0) + self.source.dropped
 
     def counts(self) -> dict[str, int]:
         c = self.counters
@@ -359,7 +327,7 @@ class ActiveRun:
             ws_clients=ws_clients,
         )
 
-    def live_jpeg(self, *, max_hz: float, width: int, draw: Callable | None) -> bytes | None:
+    def live_jpeg(self, *, max_hz: float, width: int, draw: OverlayDrawer | None) -> bytes | None:
         """The newest frame with the detection overlay as JPEG; re-encoded at most ``max_hz`` times
         per second (otherwise the cached bytes).  None before the first frame."""
         with self._jpeg_lock:

@@ -10,9 +10,9 @@ scene talk to:
 - live state: ``active_ids()``, ``newest_running_id()``, ``stats(id)``,
   ``live_jpeg(id)``, ``push_frame(id, data)``.
 - ``add_listener(fn) -> remove``: ``fn(message)`` is called from the run's worker
-  thread with every live message (the dicts documented in ``server.live``:
-  type pose / run / reanchor / event, each with ``run_id``).  Keep it quick
-  (hand the message to your own queue); an exception removes the listener.
+  thread with every live message (``server.messages``: ``PoseMessage``,
+  ``RunMessage``, ``ReanchorMessage``, ``EventMessage``, each with ``run_id``).  Keep it
+  quick (hand the message to your own queue); an exception removes the listener.
 - ``rig_and_floor(id)``: the run's rig and floor (from its folder, cached).
 
 Everything runs off the event loop; methods may be called from any thread.
@@ -33,13 +33,16 @@ from sqlmodel import Session
 
 from groundgazer.errors import GroundGazerError, SourceError
 from groundgazer.floor import FloorMap, load_floor, save_floor
+from groundgazer.localize import Localizer
+from groundgazer.localize.overlay import draw_overlay
 from groundgazer.poses import write_poses_csv
 from groundgazer.rig import Rig, load_rig, save_rig
-from groundgazer.sources import FrameSource, PushSource, SimulatorSource, SourceFrame, open_source
+from groundgazer.sources import FrameSource, PushSource, SourceFrame, open_source
 from server import crud
-from server.active_run import ActiveRun, Listener, LocalizerLike, finish_fields
+from server.active_run import ActiveRun, LocalizerLike, finish_fields
 from server.keeper import FrameKeeper
-from server.live import LiveHub
+from server.live import Broadcaster, Listener, LiveHub
+from server.messages import RunMessage
 from server.models import LiveStats, Run, RunCreate, RunStatus
 from server.recorder import Recorder
 from server.security import InputError, checked_path
@@ -61,8 +64,6 @@ def is_path_spec(spec: str) -> bool:
 
 
 def default_localizer_factory(rig: Rig, floor: FloorMap) -> LocalizerLike:
-    from groundgazer.localize import Localizer
-
     return Localizer(rig, floor)
 
 
@@ -71,14 +72,6 @@ def _tupled(overrides: dict) -> dict:
     return {
         key: tuple(value) if isinstance(value, list) else value for key, value in overrides.items()
     }
-
-
-def _overlay_drawer() -> Callable | None:
-    try:
-        from groundgazer.localize.overlay import draw_overlay
-    except ImportError:
-        return None
-    return draw_overlay
 
 
 class RunManager:
@@ -101,8 +94,7 @@ class RunManager:
         self.recorder = Recorder(engine, flush_interval_s=settings.pose_flush_interval_s)
         self._lock = threading.RLock()
         self._active: dict[int, ActiveRun] = {}
-        self._listeners: list[Listener] = []
-        self._draw = _overlay_drawer()
+        self.broadcaster = Broadcaster(hub)
         hub.newest_run = self.newest_running_id
         self._rig_floor_cache: dict[int, tuple[Rig, FloorMap]] = {}
 
@@ -126,25 +118,7 @@ class RunManager:
 
     def add_listener(self, listener: Listener) -> Callable[[], None]:
         """Call ``listener(message)`` for every live message of every run; returns the remover."""
-        with self._lock:
-            self._listeners.append(listener)
-
-        def remove() -> None:
-            with self._lock:
-                if listener in self._listeners:
-                    self._listeners.remove(listener)
-
-        return remove
-
-    def _emit(self, message: dict) -> None:
-        self.hub.publish(message)
-        for listener in list(self._listeners):
-            try:
-                listener(message)
-            except Exception:
-                log.exception("a live listener failed; removing it")
-                if listener in self._listeners:
-                    self._listeners.remove(listener)
+        return self.broadcaster.add_listener(listener)
 
     # --- starting -------------------------------------------------------------------------------
 
@@ -202,19 +176,17 @@ class RunManager:
             rig=rig,
             floor=floor,
             recorder=self.recorder,
-            hub=self.hub,
+            broadcaster=self.broadcaster,
             keeper=keeper,
-            listeners=self._listeners,
             on_end=self._on_run_end,
         )
-        if hasattr(source, "on_event"):
-            source.on_event = active.source_event
+        source.on_event = active.source_event  # (sources without events never call it)
         with self._lock:
             self._active[run_id] = active
         # Announce the run BEFORE its threads start: once they run, the worker's first pose can
         # be published before a message sent after start() (a loaded machine schedules it first),
         # and a client following "the next run" must get the run message first.
-        self._emit(self.run_message(run))
+        self.broadcaster.publish(RunMessage.of_run(run))
         active.start()
         log.info("run %d started: %s", run_id, source.description or spec)
         return run
@@ -240,7 +212,7 @@ class RunManager:
             )
         except GroundGazerError:
             raise
-        except (ImportError, ValueError, OSError) as exc:
+        except (ValueError, OSError) as exc:
             raise SourceError(f"{spec}: cannot open: {exc}") from exc
 
     def _resolve_rig_and_floor(
@@ -251,7 +223,6 @@ class RunManager:
         floor_text = request.floor or (
             str(settings.default_floor) if settings.default_floor else None
         )
-        simulated = isinstance(source, SimulatorSource) or hasattr(source, "simulator")
         rig_file = (
             checked_path(rig_text, kind="file", what="rig", settings=settings) if rig_text else None
         )
@@ -260,19 +231,19 @@ class RunManager:
             if floor_text
             else None
         )
-        if simulated:
-            rig = load_rig(rig_file) if rig_file else getattr(source, "rig")  # noqa: B009
-            floor = load_floor(floor_file) if floor_file else getattr(source, "floor")  # noqa: B009
-            return rig, floor, rig_file, floor_file
-        if rig_file is None:
+        # Files given win; a source that knows its rig and floor (the simulator) needs none.
+        if rig_file is None and source.rig is None:
             raise InputError(
                 f"rig: needed for source {request.source!r} (the rig.yaml of the camera)"
             )
-        if floor_file is None:
+        if floor_file is None and source.floor is None:
             raise InputError(
                 f"floor: needed for source {request.source!r} (the floor.yaml of the floor)"
             )
-        return load_rig(rig_file), load_floor(floor_file), rig_file, floor_file
+        rig = load_rig(rig_file) if rig_file is not None else source.rig
+        floor = load_floor(floor_file) if floor_file is not None else source.floor
+        assert rig is not None and floor is not None  # (checked above)
+        return rig, floor, rig_file, floor_file
 
     def _save_run_inputs(
         self,
@@ -295,7 +266,7 @@ class RunManager:
             shutil.copyfile(floor_file, run_dir / "floor.yaml")
         else:
             save_floor(floor, run_dir / "floor.yaml")
-        simulator = getattr(source, "simulator", None)
+        simulator = source.simulator
         if simulator is not None:  # the drive's truth, for scoring the run
             try:
                 write_poses_csv(
@@ -324,14 +295,7 @@ class RunManager:
         self.recorder.flush()
         with self._lock:
             self._active.pop(run_id, None)
-        message = {
-            "type": "run",
-            "run_id": run_id,
-            "status": str(status),
-            "error": error,
-            **active.counts(),
-        }
-        self._emit(message)
+        self.broadcaster.publish(RunMessage(run_id, str(status), error, **active.counts()))
         log.info("run %d %s%s", run_id, status, f": {error}" if error else "")
 
     def stop_run(self, run_id: int, *, timeout_s: float = 15.0) -> Run | None:
@@ -394,7 +358,7 @@ class RunManager:
         return active.live_jpeg(
             max_hz=self.settings.live_jpeg_max_hz,
             width=self.settings.live_jpeg_width,
-            draw=self._draw,
+            draw=draw_overlay,
         )
 
     def push_frame(
@@ -433,18 +397,3 @@ class RunManager:
         if not rig_path.is_file() or not floor_path.is_file():
             return None
         return load_rig(rig_path), load_floor(floor_path)
-
-    @staticmethod
-    def run_message(run: Run) -> dict:
-        """The live-stream message describing a run's stored state (type 'run')."""
-        return {
-            "type": "run",
-            "run_id": run.id,
-            "status": run.status,
-            "error": run.error,
-            "frames": run.frames,
-            "poses": run.poses,
-            "dropped": run.dropped,
-            "unreadable": run.unreadable,
-            "kept_frames": run.kept_frames,
-        }

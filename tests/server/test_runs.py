@@ -223,12 +223,12 @@ def test_crud_functions_work_without_http(tmp_path, rig_floor):
         from sqlmodel import Session
 
         with Session(engine) as session:
-            rows, count = crud.query_poses(session, run_id=run["id"], start=0.5, end=0.9)
+            rows, count = crud.query_poses(session, crud.PoseQuery(run["id"], 0.5, 0.9))
             assert count == 5 and [r.frame for r in rows] == [5, 6, 7, 8, 9]
             assert crud.count_poses(session, run_id=run["id"]) == 30
-            assert [p.frame for p in crud.iter_poses(session, run_id=run["id"], batch=7)] == list(
-                range(30)
-            )
+            assert [
+                p.frame for p in crud.iter_poses(session, crud.PoseQuery(run["id"]), batch=7)
+            ] == list(range(30))
 
 
 def test_camera_disconnects_are_recorded_as_run_events(tmp_path, rig_floor):
@@ -250,7 +250,6 @@ def test_camera_disconnects_are_recorded_as_run_events(tmp_path, rig_floor):
 
 
 def test_a_rig_without_topdown_calibration_is_refused_by_the_real_localizer(tmp_path):
-    pytest.importorskip("groundgazer.localize")
     from dataclasses import replace
 
     from groundgazer.floor import default_floor, save_floor

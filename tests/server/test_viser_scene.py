@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import viser
 
 from groundgazer.camera import CameraModel
 from groundgazer.floor import FloorMap, Marker, default_floor
@@ -21,8 +22,6 @@ from server.viser import (
     floor_meshes,
     marker_geometry,
 )
-
-viser = pytest.importorskip("viser")
 
 
 @pytest.fixture
