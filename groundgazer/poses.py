@@ -47,6 +47,20 @@ class PoseStatus(StrEnum):
         return self in (PoseStatus.MEASURED, PoseStatus.TRACKED, PoseStatus.PREDICTED)
 
 
+class PoseReason(StrEnum):
+    """Why a pose is less than a normal measurement ("" when it is one).  Words of [a-z_]
+    only (the CSV cell needs no quoting)."""
+
+    NONE = ""
+    AMBIGUOUS = "ambiguous"  # measured, but the motion allows several squares and no marker
+    # was in view: relative to this frame (anchored 0) until a marker anchors it
+    INCONSISTENT = "inconsistent"  # measured, but no square fits the robot's motion: relative
+    NO_FLOOR = "no_floor"  # nothing like a chessboard in view (covered, dark, off the mat)
+    NO_LATTICE = "no_lattice"  # a chessboard, but too few corners for the local fit
+    NO_LASER = "no_laser"  # the lattice, but no crosshair (laser off, faint, occluded)
+    MARKER_ONLY = "marker_only"  # no lattice measurement, a marker was read
+
+
 class FieldKind(StrEnum):
     """How a pose field's value is stored and written."""
 
@@ -54,6 +68,7 @@ class FieldKind(StrEnum):
     FLOAT = "float"  # a float; CSV with the field's ``csv_format``, JSON as ``repr``
     STATUS = "status"  # a ``PoseStatus`` value, stored as its text
     BOOL = "bool"  # CSV 1 / 0, JSON true / false
+    REASON = "reason"  # a ``PoseReason`` value, stored as its text ("" for none)
 
 
 @dataclass(frozen=True)
@@ -84,6 +99,11 @@ POSE_FIELDS = (
     PoseField("anchored", FieldKind.BOOL),
     PoseField("square_i", FieldKind.INT, nullable=True, part_of="square"),
     PoseField("square_j", FieldKind.INT, nullable=True, part_of="square"),
+    # one-sigma errors (docs/localizer.md, "Uncertainty"); empty without a pose
+    PoseField("sigma_x_mm", FieldKind.FLOAT, nullable=True, csv_format=".4f"),
+    PoseField("sigma_y_mm", FieldKind.FLOAT, nullable=True, csv_format=".4f"),
+    PoseField("sigma_theta_deg", FieldKind.FLOAT, nullable=True, csv_format=".5f"),
+    PoseField("reason", FieldKind.REASON),
 )
 POSE_FIELD_NAMES = tuple(field.name for field in POSE_FIELDS)
 CSV_COLUMNS = POSE_FIELD_NAMES  # the CSV header
@@ -91,14 +111,31 @@ TUM_HEADER = "# timestamp x y z qx qy qz qw\n"
 
 # One pose's values in ``POSE_FIELDS`` order (what a database row holds).
 PoseValues = tuple[
-    int, float, float | None, float | None, float | None, str, bool, int | None, int | None
+    int,
+    float,
+    float | None,
+    float | None,
+    float | None,
+    str,
+    bool,
+    int | None,
+    int | None,
+    float | None,
+    float | None,
+    float | None,
+    str,
 ]
+# Where times and sigmas are made they are rounded (``rounded_time``; the localizer's sigmas to
+# 0.1 um and 0.01 millidegree): frame / fps is 10.319999999999999 in binary, and JSON writes repr.
+T_DECIMALS = 6
 
 
 @dataclass(frozen=True)
 class Pose:
     """One frame's pose.  ``anchored`` is False until a marker has fixed the square identity
-    (before that the pose is relative to the start, which is taken as [0, 0, 0])."""
+    (before that the pose is relative to the start, which is taken as [0, 0, 0]).
+    ``sigma_*``: its one-sigma errors (None: not estimated); ``reason``: why it is less than a
+    normal measurement."""
 
     frame: int
     t: float
@@ -108,6 +145,10 @@ class Pose:
     status: PoseStatus
     anchored: bool = True
     square: tuple[int, int] | None = None
+    sigma_x_mm: float | None = None
+    sigma_y_mm: float | None = None
+    sigma_theta_deg: float | None = None
+    reason: PoseReason = PoseReason.NONE
 
     @property
     def has_pose(self) -> bool:
@@ -129,15 +170,33 @@ class Pose:
             bool(self.anchored),
             None if square is None else square[0],
             None if square is None else square[1],
+            self.sigma_x_mm,
+            self.sigma_y_mm,
+            self.sigma_theta_deg,
+            str(self.reason),
         )
 
     @classmethod
     def from_values(cls, values: Sequence) -> Pose:
         """The pose of values in ``POSE_FIELDS`` order (a database row; ``status`` as text).
         Raises ValueError for an unknown status."""
-        frame, t, x_m, y_m, theta_deg, status, anchored, square_i, square_j = values
+        (frame, t, x_m, y_m, theta_deg, status, anchored, square_i, square_j) = values[:9]
+        sigma_x, sigma_y, sigma_theta, reason = values[9:]
         square = None if square_i is None or square_j is None else (square_i, square_j)
-        return cls(frame, t, x_m, y_m, theta_deg, PoseStatus(status), bool(anchored), square)
+        return cls(
+            frame,
+            t,
+            x_m,
+            y_m,
+            theta_deg,
+            PoseStatus(status),
+            bool(anchored),
+            square,
+            sigma_x,
+            sigma_y,
+            sigma_theta,
+            PoseReason(reason or ""),
+        )
 
     def to_row(self) -> dict[str, str]:
         """The CSV cells, keyed by ``CSV_COLUMNS``."""
@@ -164,13 +223,37 @@ class Pose:
         if self.anchored:
             return self
         if self.x_m is None or self.y_m is None or self.theta_deg is None:
-            return Pose(self.frame, self.t, None, None, None, self.status, True, None)
+            return replace(self, anchored=True, square=None)
         xy = T_world_start.apply(np.array([[self.x_m, self.y_m]]))[0]
         theta = float(wrap_deg(self.theta_deg + T_world_start.angle_deg))
-        square = floor.square_of(xy)
-        return Pose(
-            self.frame, self.t, float(xy[0]), float(xy[1]), theta, self.status, True, square
+        sigma_x, sigma_y = _turned_sigmas(self.sigma_x_mm, self.sigma_y_mm, T_world_start.angle_deg)
+        return replace(
+            self,
+            x_m=float(xy[0]),
+            y_m=float(xy[1]),
+            theta_deg=theta,
+            anchored=True,
+            square=floor.square_of(xy),
+            sigma_x_mm=sigma_x,
+            sigma_y_mm=sigma_y,
         )
+
+
+def rounded_time(t: float) -> float:
+    """A time stamp rounded to the microsecond (as the CSV writes it), so JSON shows 10.32,
+    not 10.319999999999999."""
+    return round(t, T_DECIMALS) if math.isfinite(t) else t
+
+
+def _turned_sigmas(
+    sigma_x: float | None, sigma_y: float | None, angle_deg: float
+) -> tuple[float | None, float | None]:
+    """The axes' sigmas in a frame turned by ``angle_deg`` (exact for quarter turns, where the
+    axes swap; the anchor correction is one)."""
+    if sigma_x is None or sigma_y is None:
+        return sigma_x, sigma_y
+    c, s = abs(math.cos(math.radians(angle_deg))), abs(math.sin(math.radians(angle_deg)))
+    return math.hypot(c * sigma_x, s * sigma_y), math.hypot(s * sigma_x, c * sigma_y)
 
 
 def csv_cells(values: Sequence) -> list[str]:
@@ -270,7 +353,25 @@ def _pose_from_row(row: dict[str, str], path: Path, line: int) -> Pose:
     si, sj = (row.get("square_i") or "").strip(), (row.get("square_j") or "").strip()
     square = (int(si), int(sj)) if si and sj else None
     anchored = (row.get("anchored") or "1").strip() not in ("0", "false", "False")
-    return Pose(frame, t if t is not None else 0.0, x, y, theta, status, anchored, square)
+    reason_text = (row.get("reason") or "").strip()
+    try:
+        reason = PoseReason(reason_text)
+    except ValueError:
+        raise PoseFileError(f"{path}:{line}: reason: unknown value {reason_text!r}") from None
+    return Pose(
+        frame,
+        t if t is not None else 0.0,
+        x,
+        y,
+        theta,
+        status,
+        anchored,
+        square,
+        num("sigma_x_mm"),
+        num("sigma_y_mm"),
+        num("sigma_theta_deg"),
+        reason,
+    )
 
 
 def poses_to_arrays(poses: Sequence[Pose]) -> dict[str, np.ndarray]:

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from groundgazer.errors import SourceError
+from groundgazer.poses import rounded_time
 
 if TYPE_CHECKING:
     from groundgazer.floor import FloorMap
@@ -56,6 +57,10 @@ class SourceFrame:
     error: str | None = None
     encoded: bytes | None = field(default=None, repr=False)
     restart: bool = False
+
+    def __post_init__(self) -> None:
+        # frame / fps is 10.319999999999999 in binary: keep the microsecond every file writes
+        object.__setattr__(self, "t", rounded_time(float(self.t)))
 
 
 def decode_image(data: bytes) -> np.ndarray | None:

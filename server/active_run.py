@@ -251,7 +251,8 @@ class ActiveRun:
         correction = result.anchor_correction if result is not None else None
         anchored_now = correction is not None
         if correction is not None:
-            self._reanchor(pose.frame, correction)
+            assert result is not None
+            self._reanchor(pose.frame, correction, result.anchor_from_frame)
         reason = self.keeper.reason(frame, pose, anchored_now=anchored_now)
         if reason is not None:
             record = self.keeper.keep(frame, reason=reason)
@@ -264,10 +265,12 @@ class ActiveRun:
         self.broadcaster.publish(PoseMessage(self.run_id, pose))
         self._update_counts()
 
-    def _reanchor(self, frame: int, correction: SE2) -> None:
-        """The localizer anchored at ``frame``: revise the stored unanchored poses before it
-        (after a restart only those since the restart are unanchored) and announce it."""
-        self.recorder.revise(self.run_id, correction, before_frame=frame, floor=self.floor)
+    def _reanchor(self, frame: int, correction: SE2, from_frame: int | None) -> None:
+        """The localizer anchored at ``frame`` the relative segment that began at ``from_frame``:
+        revise that segment's stored poses and announce it."""
+        self.recorder.revise(
+            self.run_id, correction, before_frame=frame, floor=self.floor, from_frame=from_frame
+        )
         if self.anchored_at_frame is None:
             self.anchored_at_frame = frame
             self.recorder.update_run(self.run_id, anchored_at_frame=frame)
@@ -277,7 +280,7 @@ class ActiveRun:
             f"({tx:.4f}, {ty:.4f}) m, {correction.angle_deg:.2f} deg"
         )
         self._event("reanchored", message, frame)
-        self.broadcaster.publish(ReanchorMessage(self.run_id, frame, correction))
+        self.broadcaster.publish(ReanchorMessage(self.run_id, frame, correction, from_frame))
 
     def source_event(self, kind: str, message: str) -> None:
         """Called by the source (e.g. camera disconnected / reconnected), from its thread."""

@@ -193,18 +193,21 @@ def revise_unanchored_poses(
     T_world_start: SE2,
     before_frame: int,
     floor: FloorMap,
+    from_frame: int | None = None,
     commit: bool = True,
 ) -> int:
     """Apply the anchor correction (``Pose.anchored_by``) to the run's stored unanchored poses
-    before ``before_frame``; returns how many rows changed."""
+    of frames ``from_frame`` (None: any) up to ``before_frame`` (the localizer's relative
+    segment that the frame anchored); returns how many rows changed."""
     columns = _POSE_TABLE.c
-    rows = session.execute(
-        sa.select(*_POSE_FIELD_COLUMNS).where(
-            columns.run_id == run_id,
-            columns.frame < before_frame,
-            columns.anchored.is_(False),
-        )
-    ).all()
+    conditions = [
+        columns.run_id == run_id,
+        columns.frame < before_frame,
+        columns.anchored.is_(False),
+    ]
+    if from_frame is not None:
+        conditions.append(columns.frame >= from_frame)
+    rows = session.execute(sa.select(*_POSE_FIELD_COLUMNS).where(*conditions)).all()
     names = [name for name in POSE_FIELD_NAMES if name not in _KEY_COLUMNS]
     changes = []
     for row in rows:

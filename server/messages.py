@@ -7,7 +7,8 @@ shared by every WebSocket client and listener (compact separators, ASCII).
 - ``PoseMessage``      one frame's pose: the pose CSV fields (``groundgazer.poses.POSE_FIELDS``).
 - ``RunMessage``       a run's status and counts (when it starts, when it ends, and the first
                        message a client following a known run gets).
-- ``ReanchorMessage``  the run was anchored at ``frame``: the stored earlier unanchored poses
+- ``ReanchorMessage``  the run was anchored at ``frame``: the stored unanchored poses of frames
+                       ``from_frame`` (null: any) up to it (the localizer's relative segment)
                        were revised by ``translation_m`` / ``angle_deg`` (T_world_start; apply
                        ``p_W = R(angle) p + translation`` and ``theta += angle`` to poses you kept).
 - ``EventMessage``     something happened (``kind``, ``message``), e.g. a camera disconnect.
@@ -100,6 +101,7 @@ class ReanchorMessage(_Message):
     run_id: int
     frame: int
     T_world_start: SE2
+    from_frame: int | None = None  # the first frame of the revised segment (None: any earlier)
 
     def to_dict(self) -> dict:
         tx, ty = self.T_world_start.translation_m
@@ -109,6 +111,7 @@ class ReanchorMessage(_Message):
             "frame": self.frame,
             "translation_m": [float(tx), float(ty)],
             "angle_deg": float(self.T_world_start.angle_deg),
+            "from_frame": self.from_frame,
         }
 
 

@@ -111,7 +111,7 @@ class RunsPublic(SQLModel):
 
 
 class PoseBase(SQLModel):
-    """Fields as in the pose CSV (``frame,t,x_m,y_m,theta_deg,status,anchored,square_i,square_j``)."""
+    """Fields as in the pose CSV (``groundgazer.poses.POSE_FIELDS``)."""
 
     frame: int
     t: float
@@ -122,6 +122,10 @@ class PoseBase(SQLModel):
     anchored: bool = True
     square_i: int | None = None
     square_j: int | None = None
+    sigma_x_mm: float | None = None
+    sigma_y_mm: float | None = None
+    sigma_theta_deg: float | None = None
+    reason: str = ""
 
 
 class PoseRow(PoseBase, table=True):

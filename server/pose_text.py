@@ -34,6 +34,7 @@ from groundgazer.poses import (
     FieldKind,
     Pose,
     PoseField,
+    PoseReason,
     PoseStatus,
     csv_cells,
     tum_line,
@@ -55,6 +56,8 @@ def _json_value(field: PoseField) -> str:
         return f'{{"null" if {v} is None else repr({v})}}' if field.nullable else f"{{{v}!r}}"
     if field.kind is FieldKind.STATUS:
         return f"{{_status_json.get({v}) or _json_dumps({v})}}"
+    if field.kind is FieldKind.REASON:
+        return f"{{_reason_json.get({v}) or _json_dumps({v})}}"
     if field.kind is FieldKind.BOOL:
         return f'{{"true" if {v} else "false"}}'
     raise ValueError(f"pose field {field.name}: no JSON rendering for kind {field.kind!r}")
@@ -74,7 +77,7 @@ def _csv_value(field: PoseField) -> str:
             if field.nullable
             else f"{{{v}:{spec}}}"
         )
-    if field.kind is FieldKind.STATUS:
+    if field.kind in (FieldKind.STATUS, FieldKind.REASON):  # words: no quoting
         return f"{{{v}}}"
     if field.kind is FieldKind.BOOL:
         return f'{{"1" if {v} else "0"}}'
@@ -95,8 +98,16 @@ def _literal(text: str) -> str:
 # What the generated loops may call besides builtins (bound as default arguments: local lookups).
 _HELPERS = {
     "_status_json": {str(s): json.dumps(str(s)) for s in PoseStatus},
+    "_reason_json": {str(r): json.dumps(str(r)) for r in PoseReason},
     "_json_dumps": json.dumps,
 }
+# The renderers' fallback looks for "inf" / "nan" in the text (a non-finite float): no word
+# they write may contain either.
+for _word in (*PoseStatus, *PoseReason):
+    if "inf" in _word or "nan" in _word:
+        raise RuntimeError(
+            f"server.pose_text: status or reason {_word!r} reads as a non-finite float"
+        )
 
 
 def _row_loop(name: str, row_fstring: str, *, prologue: Sequence[str] = ()) -> str:

@@ -32,6 +32,7 @@ class _Revision:
     T_world_start: SE2
     before_frame: int
     floor: FloorMap
+    from_frame: int | None = None
 
 
 class Recorder:
@@ -59,12 +60,21 @@ class Recorder:
                 self._ops.append(("poses", (run_id, [pose])))
 
     def revise(
-        self, run_id: int, T_world_start: SE2, *, before_frame: int, floor: FloorMap
+        self,
+        run_id: int,
+        T_world_start: SE2,
+        *,
+        before_frame: int,
+        floor: FloorMap,
+        from_frame: int | None = None,
     ) -> None:
         """Apply the anchor correction ``T_world_start`` (``Pose.anchored_by``) to the run's
-        unanchored poses before ``before_frame`` (in order)."""
+        unanchored poses of frames ``from_frame`` (None: the first) up to ``before_frame``
+        (in order): the poses of the relative segment the frame anchored."""
         with self._lock:
-            self._ops.append(("revise", _Revision(run_id, T_world_start, before_frame, floor)))
+            self._ops.append(
+                ("revise", _Revision(run_id, T_world_start, before_frame, floor, from_frame))
+            )
 
     def add_frame_record(self, record: FrameRecord) -> None:
         with self._lock:
@@ -118,6 +128,7 @@ class Recorder:
                         run_id=payload.run_id,
                         T_world_start=payload.T_world_start,
                         before_frame=payload.before_frame,
+                        from_frame=payload.from_frame,
                         floor=payload.floor,
                         commit=False,
                     )

@@ -27,7 +27,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from groundgazer.floor import FloorMap
-from groundgazer.geometry import SE2, apply_homography, wrap_deg
+from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.identity import (
     ColourRule,
@@ -42,13 +42,13 @@ from groundgazer.localize.measure import FrameMeasurement, RigRegions, measure_f
 from groundgazer.localize.motion import MotionLimits
 from groundgazer.localize.result import FrameResult
 from groundgazer.localize.tracking import Tracker
-from groundgazer.poses import Pose, PoseStatus
+from groundgazer.poses import Pose, PoseReason, PoseStatus, rounded_time
 from groundgazer.rig import Rig
 
 log = logging.getLogger(__name__)
 
 DEFAULT_FPS = 25.0 / 3.0
-MARKER_ONLY = "marker_only"  # no lattice measurement, but a marker was read
+SIGMA_MM_DECIMALS, SIGMA_DEG_DECIMALS = 4, 5  # 0.1 um, 0.01 millidegree: no float noise in JSON
 
 
 class Localizer:
@@ -92,7 +92,7 @@ class Localizer:
         """Localize one frame (BGR uint8 HxWx3, or None for an unreadable frame)."""
         total_start = time.perf_counter()
         frame = len(self._poses) if frame is None else int(frame)
-        t = frame / DEFAULT_FPS if t is None else float(t)
+        t = rounded_time(frame / DEFAULT_FPS if t is None else float(t))
         self._check_time(frame, t)
         if not _usable_image(image, self.rig):
             self._warn_unusable(image, frame)
@@ -118,9 +118,7 @@ class Localizer:
         out = []
         for pose, index in zip(self._poses, self._pose_segments, strict=True):
             correction = self.tracker.segments[index].T_world_segment if index >= 0 else None
-            if not pose.anchored and correction is not None:
-                pose = self._to_world(pose, correction)
-            out.append(pose)
+            out.append(pose.anchored_by(correction, self.floor) if correction is not None else pose)
         return out
 
     # ---------------------------------------------------------- measured frame
@@ -157,12 +155,22 @@ class Localizer:
         )
         timings["identity"] = (time.perf_counter() - start) * 1000 - timings.get("markers", 0.0)
         x, y = placed.xy_m
-        square = self.floor.square_of(placed.xy_m) if placed.anchored else None
-        pose = Pose(
-            frame, t, float(x), float(y), placed.theta_deg, placed.status, placed.anchored, square
-        )
         R = placed.alignment.rotation
-        cov_world = R @ cov @ R.T * s**2
+        cov_world_mm2 = R @ cov @ R.T * (1000 * s) ** 2
+        pose = Pose(
+            frame,
+            t,
+            float(x),
+            float(y),
+            placed.theta_deg,
+            placed.status,
+            placed.anchored,
+            self.floor.square_of(placed.xy_m) if placed.anchored else None,
+            round(float(np.sqrt(cov_world_mm2[0, 0])), SIGMA_MM_DECIMALS),
+            round(float(np.sqrt(cov_world_mm2[1, 1])), SIGMA_MM_DECIMALS),
+            round(sigma_deg, SIGMA_DEG_DECIMALS),
+            placed.reason,
+        )
         crosshair_px = self.rig.camera.distort_normalized(
             apply_homography(m.homography.H_normalized_lattice, m.centre_lattice[None])
         )[0]
@@ -180,9 +188,6 @@ class Localizer:
             measurement=m,
             alignment=placed.alignment,
             events=placed.events,
-            sigma_xy_m=(float(np.sqrt(cov_world[0, 0])), float(np.sqrt(cov_world[1, 1]))),
-            sigma_theta_deg=sigma_deg,
-            reason=placed.reason,
             timings_ms=timings,
         )
 
@@ -235,7 +240,7 @@ class Localizer:
         )
         timings["markers"] = (time.perf_counter() - start) * 1000
         if any(d.marker is not None for d in markers):
-            reason = MARKER_ONLY
+            reason = PoseReason.MARKER_ONLY
         anchored = self.anchored
         prediction = self.tracker.predict(t)
         if (
@@ -254,21 +259,14 @@ class Localizer:
                 PoseStatus.PREDICTED,
                 anchored,
                 self.floor.square_of(prediction.xy_m) if anchored else None,
+                round(1000 * prediction.sigma_m, SIGMA_MM_DECIMALS),
+                round(1000 * prediction.sigma_m, SIGMA_MM_DECIMALS),
+                round(prediction.sigma_deg, SIGMA_DEG_DECIMALS),
+                reason,
             )
-            sigma = (prediction.sigma_m, prediction.sigma_m)
-            return FrameResult(
-                pose=pose,
-                markers=markers,
-                measurement=m,
-                sigma_xy_m=sigma,
-                sigma_theta_deg=prediction.sigma_deg,
-                reason=reason,
-                timings_ms=timings,
-            )
-        pose = Pose(frame, t, None, None, None, PoseStatus.LOST, anchored, None)
-        return FrameResult(
-            pose=pose, markers=markers, measurement=m, reason=reason, timings_ms=timings
-        )
+            return FrameResult(pose=pose, markers=markers, measurement=m, timings_ms=timings)
+        pose = Pose(frame, t, None, None, None, PoseStatus.LOST, anchored, None, reason=reason)
+        return FrameResult(pose=pose, markers=markers, measurement=m, timings_ms=timings)
 
     # ----------------------------------------------------------------- output
     def _finish(self, result: FrameResult, total_start: float) -> FrameResult:
@@ -302,22 +300,6 @@ class Localizer:
             getattr(image, "shape", None),
             self.rig.camera.width,
             self.rig.camera.height,
-        )
-
-    def _to_world(self, pose: Pose, correction: SE2) -> Pose:
-        if not pose.has_pose:
-            return Pose(pose.frame, pose.t, None, None, None, pose.status, True, None)
-        xy = correction.apply(np.array([[pose.x_m, pose.y_m]]))[0]
-        theta = float(wrap_deg((pose.theta_deg or 0.0) + correction.angle_deg))
-        return Pose(
-            pose.frame,
-            pose.t,
-            float(xy[0]),
-            float(xy[1]),
-            theta,
-            pose.status,
-            True,
-            self.floor.square_of(xy),
         )
 
 

@@ -40,11 +40,12 @@ from groundgazer.localize.uncertainty import (
 )
 from groundgazer.localize.vibration import VibrationModel
 from groundgazer.markers import marker_modules
+from groundgazer.poses import PoseReason
 from groundgazer.rig import Rig
 
 # Why a frame was not measured (the pose's ``reason``): nothing grid-like in the lattice window,
 # a grid but too few corners for the local homography, or the lattice but no crosshair.
-NO_FLOOR, NO_LATTICE, NO_LASER = "no_floor", "no_lattice", "no_laser"
+NO_FLOOR, NO_LATTICE, NO_LASER = PoseReason.NO_FLOOR, PoseReason.NO_LATTICE, PoseReason.NO_LASER
 
 CORNER_REACH_SQUARES = 0.24  # a corner's test points and window, from its centre
 
@@ -153,7 +154,7 @@ class FrameMeasurement:
     origin_dark: bool | None = None
     cov_lattice: np.ndarray | None = None
     sigma_heading_deg: float | None = None
-    failure: str = ""
+    failure: PoseReason = PoseReason.NONE
     marker_mask: MarkerMask | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
 
@@ -276,7 +277,7 @@ def measure_frame(
         origin_dark=origin_dark,
         cov_lattice=cov,
         sigma_heading_deg=sigma_heading,
-        failure="" if centre is not None else NO_LASER,
+        failure=PoseReason.NONE if centre is not None else NO_LASER,
         marker_mask=sheets,
         timings_ms=timings,
     )

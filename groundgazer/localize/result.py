@@ -41,10 +41,6 @@ class FrameResult:
     measurement: FrameMeasurement | None = None
     alignment: GridAlignment | None = None
     events: tuple[str, ...] = ()
-    # TODO(codec): move into Pose once the pose codec has the sigma and reason columns
-    sigma_xy_m: tuple[float, float] | None = None
-    sigma_theta_deg: float | None = None
-    reason: str = ""
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

@@ -41,7 +41,7 @@ from groundgazer.localize.identity import (
     origin_dark_of,
 )
 from groundgazer.localize.motion import MotionHistory, MotionLimits, Prediction, TrackPoint
-from groundgazer.poses import PoseStatus
+from groundgazer.poses import PoseReason, PoseStatus
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +50,7 @@ START = GridAlignment(0, (0, 0))
 MEASUREMENT_MARGIN_M = 0.003
 MEASUREMENT_MARGIN_DEG = 2.0
 
-# reasons a pose gives for being less than a normal measurement (the pose's ``reason``)
-AMBIGUOUS = "ambiguous"  # measured, but the square is not certain: a new relative segment
-INCONSISTENT = "inconsistent"  # measured, but no square fits the motion: a new relative segment
+AMBIGUOUS, INCONSISTENT = PoseReason.AMBIGUOUS, PoseReason.INCONSISTENT
 
 MarkerLookup = Callable[[], GridAlignment | None]
 
@@ -87,7 +85,7 @@ class TrackedPose:
     alignment: GridAlignment
     status: PoseStatus
     anchored: bool
-    reason: str = ""
+    reason: PoseReason = PoseReason.NONE
     correction: SE2 | None = None
     from_frame: int | None = None
     searched_markers: bool = False
@@ -162,7 +160,7 @@ class Tracker:
         self._frames_since_marker += 1
 
         events: list[str] = []
-        reason = ""
+        reason = PoseReason.NONE
         if tracked is not None:
             alignment = tracked
         elif segment is not None and segment.anchored and marker is not None:
@@ -185,7 +183,7 @@ class Tracker:
         correction = from_frame = None
         status = PoseStatus.TRACKED
         if marker is not None:
-            status, reason = PoseStatus.MEASURED, ""
+            status, reason = PoseStatus.MEASURED, PoseReason.NONE
             if not segment.anchored:
                 correction = alignment.correction_to(marker, s)
                 segment.T_world_segment = correction

@@ -144,11 +144,13 @@ def test_nothing_visible_predicts_then_is_lost_then_recovers() -> None:
         PoseStatus.LOST
     ] * 2 + [PoseStatus.UNREADABLE]
     for k, r in enumerate(results[2:7], start=2):
-        assert r.reason == "no_floor"  # a grey frame shows no chessboard
+        assert r.pose.reason == "no_floor"  # a grey frame shows no chessboard
         if r.pose.status == PoseStatus.PREDICTED:
             # a prediction says how far off it may be, and is no further off than that
-            assert r.sigma_xy_m is not None and r.sigma_theta_deg is not None
-            assert error_mm(r.pose, k) <= 1000 * 2 * max(r.sigma_xy_m)
+            p = r.pose
+            assert p.sigma_x_mm is not None and p.sigma_y_mm is not None
+            assert p.sigma_theta_deg is not None
+            assert error_mm(p, k) <= 2 * max(p.sigma_x_mm, p.sigma_y_mm)
     # back on the floor: the same square, whether the motion bound or a marker settled it
     assert back.pose.status in (PoseStatus.MEASURED, PoseStatus.TRACKED)
     assert back.pose.anchored and back.pose.square == sim.truth(8).square

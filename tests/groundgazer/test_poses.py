@@ -104,11 +104,12 @@ def test_every_pose_converts_to_values_and_back_in_field_order():
 
 
 def test_one_square_column_without_the_other_is_no_square():
-    pose = Pose.from_values((3, 0.5, 1.0, 2.0, 3.0, "tracked", 1, 4, None))
+    no_sigma = (None, None, None, "")
+    pose = Pose.from_values((3, 0.5, 1.0, 2.0, 3.0, "tracked", 1, 4, None, *no_sigma))
     assert pose.square is None and pose.anchored is True
     assert pose.to_row()["square_i"] == "" and pose.to_json()["square_i"] is None
     with pytest.raises(ValueError):
-        Pose.from_values((3, 0.5, 1.0, 2.0, 3.0, "sideways", 1, None, None))
+        Pose.from_values((3, 0.5, 1.0, 2.0, 3.0, "sideways", 1, None, None, *no_sigma))
 
 
 def _floor():

@@ -17,6 +17,7 @@ from groundgazer.poses import (
     FieldKind,
     Pose,
     PoseField,
+    PoseReason,
     PoseStatus,
     tum_lines,
 )
@@ -68,6 +69,10 @@ def random_row(rng: random.Random, frame: int, *, finite: bool = True) -> tuple:
         str(rng.choice(list(PoseStatus))),
         rng.random() < 0.5,
         *(square or (None, None)),
+        number(),
+        number(),
+        number(),
+        str(rng.choice(list(PoseReason))),
     )
 
 
@@ -114,39 +119,39 @@ def test_tum_text_is_the_codec_tum_of_the_poses(seed):
 def test_stored_values_that_are_no_pose_field_value():
     """Rows only an outside writer makes: the JSON gives the stored values as they are, the CSV
     the codec's reading of them (one square column without the other is no square)."""
-    rows = [(8, 2.5, None, None, None, "unreadable", False, 3, None)]
+    rows = [(8, 2.5, None, None, None, "unreadable", False, 3, None, None, 0.5, None, "")]
     assert poses_json(rows, 1) == codec_json([dict(zip(POSE_FIELD_NAMES, rows[0], strict=True))], 1)
-    assert csv_lines(rows) == codec_csv(rows) == "8,2.500000,,,,unreadable,0,,\n"
+    assert csv_lines(rows) == codec_csv(rows) == "8,2.500000,,,,unreadable,0,,,,0.5000,,\n"
     assert poses_json([], 0) == '{"data":[],"count":0}' and csv_lines([]) == tum_text([]) == ""
 
 
 def test_non_finite_numbers_are_refused_by_the_json_and_emptied_by_the_csv():
-    infinite = [(1, 0.5, math.inf, 1.0, 2.0, "tracked", True, None, None)]
+    infinite = [(1, 0.5, math.inf, 1.0, 2.0, "tracked", True, None, None, math.nan, 0.1, 0.01, "")]
     with pytest.raises(ValueError):
         poses_json(infinite, 1)
-    assert csv_lines(infinite) == "1,0.500000,,1.0000000,2.00000,tracked,1,,\n"
+    assert csv_lines(infinite) == "1,0.500000,,1.0000000,2.00000,tracked,1,,,,0.1000,0.01000,\n"
 
 
 def test_a_field_added_to_the_codec_is_rendered_without_an_edit_here(monkeypatch):
     """The row loops come from the field list: a new nullable float at the end (as the sigma
-    columns will be) appears in the JSON and the CSV."""
-    sigma = PoseField("sigma_x_mm", FieldKind.FLOAT, nullable=True, csv_format=".3f")
-    fields = (*pose_text.POSE_FIELDS, sigma)
+    columns were) appears in the JSON and the CSV."""
+    extra = PoseField("extra_m", FieldKind.FLOAT, nullable=True, csv_format=".3f")
+    fields = (*pose_text.POSE_FIELDS, extra)
     monkeypatch.setattr(pose_text, "POSE_FIELDS", fields)
     monkeypatch.setattr(pose_text, "POSE_FIELD_NAMES", tuple(f.name for f in fields))
     json_rows = pose_text._compile(pose_text._json_rows_source(), "json_rows")
     csv_rows = pose_text._compile(pose_text._csv_rows_source(), "csv_rows")
     rows = [
-        (1, 0.5, 1.0, 2.0, 3.0, "tracked", True, 6, 12, 0.25),
-        (2, 0.6, None, None, None, "lost", False, None, None, None),
+        (1, 0.5, 1.0, 2.0, 3.0, "tracked", True, 6, 12, 0.01, 0.02, 0.003, "", 0.25),
+        (2, 0.6, None, None, None, "lost", False, None, None, None, None, None, "no_laser", None),
     ]
     names = [f.name for f in fields]
     assert "[" + ",".join(json_rows(rows)) + "]" == json.dumps(
         [dict(zip(names, row, strict=True)) for row in rows], separators=(",", ":")
     )
     assert csv_rows(rows) == [
-        "1,0.500000,1.0000000,2.0000000,3.00000,tracked,1,6,12,0.250\n",
-        "2,0.600000,,,,lost,0,,,\n",
+        "1,0.500000,1.0000000,2.0000000,3.00000,tracked,1,6,12,0.0100,0.0200,0.00300,,0.250\n",
+        "2,0.600000,,,,lost,0,,,,,,no_laser,\n",
     ]
 
 
