@@ -49,17 +49,36 @@ class ArmSamples:
 
 @dataclass(frozen=True)
 class LineFit:
-    """A line ``point + t * direction`` (unit direction, oriented towards increasing station)."""
+    """A line ``point + t * direction`` (unit direction, oriented towards increasing station),
+    or a bent one: ``bend`` = (a, b, c), the curve's offset from that line along its left normal
+    is a + b u + c u^2 at u along it (a laser line bowed by its optics; zeros: straight)."""
 
     point: np.ndarray
     direction: np.ndarray
     sigma: float  # robust residual scale, same units as the points
     used: int
     angle_sigma_rad: float  # standard error of the direction
+    bend: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def angle_deg(self) -> float:
         return float(np.rad2deg(np.arctan2(self.direction[1], self.direction[0])))
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.array([-self.direction[1], self.direction[0]])
+
+    def tangent_at(self, point: np.ndarray) -> LineFit:
+        """The straight line touching the curve where ``point`` projects onto it (the line
+        itself when straight)."""
+        a, b, c = self.bend
+        if a == b == c == 0.0:
+            return self
+        u = float((np.asarray(point) - self.point) @ self.direction)
+        on_curve = self.point + u * self.direction + (a + b * u + c * u * u) * self.normal
+        tangent = self.direction + (b + 2.0 * c * u) * self.normal
+        tangent /= np.linalg.norm(tangent)
+        return LineFit(on_curve, tangent, self.sigma, self.used, self.angle_sigma_rad)
 
 
 @dataclass(frozen=True)
@@ -269,6 +288,74 @@ def fit_line_along(
     )
 
 
+BEND_MIN_T = 4.0  # a bend is used when its curvature is this many standard errors from zero
+LINE_SAMPLE_CORRELATION = 5.0  # profiles per independent line-centre sample (uncertainty.py)
+
+
+def fit_bend(line: LineFit, points: np.ndarray, weights: np.ndarray, *, min_points: int) -> LineFit:
+    """``line`` with its bend (``LineFit.bend``) if the samples' offsets from it curve
+    significantly, else ``line`` itself.
+
+    A straight line fitted to a bowed laser arm sits off the arm at the crosshair by about
+    the curvature times the mean squared distance of the samples (0.1-0.2 mm for a 0.3 mm
+    sagitta over 50 mm): a quadratic in the distance along the line removes it.  The offsets'
+    Tukey weights are recomputed against the quadratic; the curvature must stand out of its
+    standard error (line centres of neighbouring profiles are correlated, so by
+    ``LINE_SAMPLE_CORRELATION``), so a straight arm keeps its straight fit and its variance.
+    """
+    ok = np.isfinite(points).all(axis=1) & (weights > 0)
+    if ok.sum() < max(min_points, 12):
+        return line
+    d = points[ok] - line.point
+    u = d @ line.direction
+    r = d @ line.normal
+    w0 = weights[ok]
+    A = np.column_stack([np.ones_like(u), u, u * u])
+    w = w0.copy()
+    theta = np.zeros(3)
+    for _ in range(3):
+        sw = np.sqrt(w)
+        theta, *_ = np.linalg.lstsq(A * sw[:, None], r * sw, rcond=None)
+        w, sigma = tukey_reweight(r - A @ theta, w0, w)
+    used = w > 0
+    n = int(used.sum())
+    if n < 12:
+        return line
+    wn = w[used] / w[used].mean()
+    e = r[used] - A[used] @ theta
+    s2 = float(wn @ (e * e)) / (n - 3)
+    normal_matrix = (A[used] * wn[:, None]).T @ A[used]
+    try:
+        cov = s2 * LINE_SAMPLE_CORRELATION * np.linalg.inv(normal_matrix)
+    except np.linalg.LinAlgError:
+        return line
+    if abs(theta[2]) < BEND_MIN_T * np.sqrt(max(cov[2, 2], 1e-30)):
+        return line
+    return LineFit(
+        line.point,
+        line.direction,
+        line.sigma,
+        line.used,
+        line.angle_sigma_rad,
+        (float(theta[0]), float(theta[1]), float(theta[2])),
+    )
+
+
+def intersect_curves(a: LineFit, b: LineFit, *, iterations: int = 4) -> np.ndarray | None:
+    """Intersection of two (possibly bent) arms: straight lines first, then the tangents there."""
+    point = intersect(a, b)
+    for _ in range(iterations if point is not None else 0):
+        assert point is not None
+        moved = intersect(a.tangent_at(point), b.tangent_at(point))
+        if moved is None:
+            return None
+        done = np.linalg.norm(moved - point) < 1e-9
+        point = moved
+        if done:
+            break
+    return point
+
+
 def fit_crosshair(
     arm_x: ArmSamples,
     arm_y: ArmSamples,
@@ -332,11 +419,14 @@ def fit_crosshair(
             return None
     fx, fy = fits
     assert fx is not None and fy is not None
-    centre = intersect(fx, fy)
+    fx = fit_bend(fx, lattice[0], arms[0].weights, min_points=min_stations)
+    fy = fit_bend(fy, lattice[1], arms[1].weights, min_points=min_stations)
+    centre = intersect_curves(fx, fy)
     if centre is None:
         return None
-    hx = fx.angle_deg - arm_angles_deg[0]
-    hy = fy.angle_deg - arm_angles_deg[1]
+    # the arms' directions where they cross (tangents of bent arms)
+    hx = fx.tangent_at(centre).angle_deg - arm_angles_deg[0]
+    hy = fy.tangent_at(centre).angle_deg - arm_angles_deg[1]
     hy = hx + ((hy - hx + 180.0) % 360.0 - 180.0)
     vx, vy = fx.angle_sigma_rad**2, fy.angle_sigma_rad**2
     if not np.isfinite(vx) or not np.isfinite(vy):

@@ -29,9 +29,9 @@ import numpy as np
 from groundgazer.camera import CameraModel
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.corners import LatticeHomography, RefinedCorners
-from groundgazer.localize.crosshair import CrosshairFit, LineFit
+from groundgazer.localize.crosshair import LINE_SAMPLE_CORRELATION, CrosshairFit, LineFit
 
-LINE_CORRELATION = 5.0  # profiles per independent line-centre sample
+LINE_CORRELATION = LINE_SAMPLE_CORRELATION  # profiles per independent line-centre sample
 HOMOGRAPHY_FACTOR = 2.0  # variance of a homography fit relative to the affine model
 
 
