@@ -25,6 +25,7 @@ import numpy as np
 
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.overlay import draw_overlay, overlay_geometry
+from groundgazer.poses import PoseReason
 from groundgazer.rig import Rig
 from groundgazer.views import ViewMap
 
@@ -36,6 +37,7 @@ CORNER_COLOR = (0, 200, 255)  # BGR orange-yellow
 SQUARE_COLOR = (255, 0, 255)
 CROSSHAIR_COLOR = (0, 0, 255)
 MARKER_COLOR = (0, 255, 0)
+MASK_COLOR = (160, 160, 255)  # BGR pink: marker sheets masked from the lattice and corners
 AXIS_COLORS = ((0, 255, 255), (255, 255, 0))  # robot x (forward) yellow, y (left) cyan
 TEXT_COLOR = (235, 235, 235)
 WARN_COLOR = (80, 170, 255)
@@ -174,13 +176,20 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
             "the localizer did not run on this frame (see the message above)"
         ]
     pose = result.pose
+    reason = f"   reason: {pose.reason}" if pose.reason else ""
     lines = [
         f"frame {pose.frame}   status: {pose.status}   anchored: {'yes' if pose.anchored else 'no'}"
+        + reason
     ]
     if pose.has_pose:
         lines.append(
             f"x {pose.x_m * 1000:9.2f} mm   y {pose.y_m * 1000:9.2f} mm   theta {pose.theta_deg:8.3f} deg"
         )
+        if pose.sigma_x_mm is not None and pose.sigma_y_mm is not None:
+            lines.append(
+                f"one sigma: x {pose.sigma_x_mm:.3f} mm   y {pose.sigma_y_mm:.3f} mm   "
+                f"theta {pose.sigma_theta_deg or 0.0:.4f} deg"
+            )
         if pose.square is not None:
             lines.append(f"crosshair square [{pose.square[0]}, {pose.square[1]}]")
     else:
@@ -195,6 +204,11 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
             f"crosshair at ({result.crosshair_px[0]:.1f}, {result.crosshair_px[1]:.1f}) px"
             + (f"  [{source}]" if source else "")
         )
+    mask = result.measurement.marker_mask if result.measurement is not None else None
+    if mask is not None:
+        lines.append(
+            f"marker sheets masked from the lattice: {len(mask.outlines_robot_m())} (pink outlines)"
+        )
     lines.append(f"markers decoded: {len(result.markers)}")
     for marker in result.markers[:6]:
         where = (
@@ -207,7 +221,11 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
         timings = ", ".join(f"{k} {v:.1f}" for k, v in result.timings_ms.items())
         lines += _wrap(f"timings ms: {timings}", 90)
     # Why a frame fails, in the order a person should check.
-    if len(result.corners_px) == 0:
+    if pose.reason:
+        problems.append(f"{pose.reason}: {REASON_HELP[pose.reason]}")
+    if pose.reason in (PoseReason.NO_FLOOR, PoseReason.NO_LATTICE, PoseReason.MARKER_ONLY):
+        pass  # said above
+    elif len(result.corners_px) == 0:
         problems.append(
             "no chessboard corners: is the floor in view, in focus, lit? is the rig's topdown right?"
         )
@@ -216,7 +234,7 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
             f"only {len(result.corners_px)} corners: occlusion or blur near the crosshair?"
         )
     if result.crosshair_px is None:
-        if rig.crosshair.mode == "laser":
+        if rig.crosshair.mode == "laser" and pose.reason != PoseReason.NO_LASER:
             problems.append(
                 "no laser crosshair found near crosshair.expected_px (laser off? too dim? outside the search circle?)"
             )
@@ -231,9 +249,26 @@ def describe(result, rig: Rig) -> tuple[list[str], list[str]]:
         problems.append(
             f"decoded markers not in the floor map: {', '.join(unknown)} (wrong floor.yaml?)"
         )
-    if not pose.anchored:
+    if not pose.anchored and pose.reason not in (PoseReason.AMBIGUOUS, PoseReason.INCONSISTENT):
         problems.append("not anchored: no marker seen yet, position is relative to the start")
     return lines, problems
+
+
+# What each pose reason means for the person at the check view, and what to look at.
+REASON_HELP = {
+    PoseReason.NO_FLOOR: "no chessboard in view: is the floor in view, in focus, lit? "
+    "is the rig's topdown right?",
+    PoseReason.NO_LATTICE: "a chessboard, but too few clean corners for the local fit: "
+    "occlusion, blur, glare or markers all around the crosshair?",
+    PoseReason.NO_LASER: "no laser crosshair near crosshair.expected_px "
+    "(laser off? too dim? outside the search circle?)",
+    PoseReason.MARKER_ONLY: "a marker was read, but the chessboard around the crosshair could "
+    "not be measured (occlusion, blur, glare?)",
+    PoseReason.AMBIGUOUS: "measured, but relative to this frame: the motion since the last pose "
+    "allows several squares and no marker was in view (a gap of frames?)",
+    PoseReason.INCONSISTENT: "measured, but relative to this frame: no square fits the robot's "
+    "motion (rig.yaml motion limits too tight? wrong time stamps?)",
+}
 
 
 # ------------------------------------------------------------------ drawing helpers
@@ -259,6 +294,13 @@ def _draw_marks(
         if np.all(np.isfinite(point)):
             cv2.circle(image, _int_point(point), round(5 * k), CORNER_COLOR, thick, cv2.LINE_AA)
     geometry = overlay_geometry(result, rig)
+    mask = result.measurement.marker_mask if result.measurement is not None else None
+    if mask is not None:  # marker sheets the lattice and corner stages left out
+        for outline in mask.outlines_robot_m():
+            in_view = to_view(rig.pixels_from_robot(outline))
+            sheet = np.round(in_view[np.all(np.isfinite(in_view), axis=1)]).astype(np.int32)
+            if len(sheet) >= 3:
+                cv2.polylines(image, [sheet], True, MASK_COLOR, thin, cv2.LINE_AA)
     if geometry.square_corners_px is not None:
         polygon = _dense_polygon(geometry.square_corners_px, to_view)
         if polygon is not None:

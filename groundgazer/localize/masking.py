@@ -21,6 +21,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from groundgazer.cvcompat import points2
+from groundgazer.localize.regions import FloorWindow
+
 INK_FRACTION = 0.45  # blue below this fraction of the local maximum: ink (blue squares ~0.75)
 LOCAL_MAX_M = 0.12  # neighbourhood of the local maximum (the white of a nearby square)
 MIN_INK_PX = 6  # fewer ink pixels than this: noise, no mask
@@ -29,10 +32,19 @@ MIN_INK_PX = 6  # fewer ink pixels than this: noise, no mask
 @dataclass(frozen=True)
 class MarkerMask:
     """``sheet`` (rows, cols) bool: window pixels on a marker or its quiet zone (grown ink);
-    ``clearance_px`` (rows, cols) float32: distance of each pixel to the nearest sheet pixel."""
+    ``clearance_px`` (rows, cols) float32: distance of each pixel to the nearest sheet pixel;
+    ``window``: the window they are pixels of."""
 
     sheet: np.ndarray
     clearance_px: np.ndarray
+    window: FloorWindow
+
+    def outlines_robot_m(self) -> list[np.ndarray]:
+        """The sheets' outlines, ``(N,2)`` robot metres each (for drawing)."""
+        contours, _ = cv2.findContours(
+            self.sheet.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+        )
+        return [self.window.robot_from_window(points2(c)) for c in contours]
 
     def gradient_weights(self, base: np.ndarray | None) -> np.ndarray:
         """``base`` (or 1) with the sheet zeroed, float32 (the lattice's gradient mask)."""
@@ -51,15 +63,12 @@ class MarkerMask:
 
 
 def marker_mask(
-    window_bgr: np.ndarray,
-    valid: np.ndarray,
-    *,
-    m_per_px: float,
-    grow_m: float,
+    window_bgr: np.ndarray, window: FloorWindow, *, m_per_px: float, grow_m: float
 ) -> MarkerMask | None:
-    """The marker sheets of a window (BGR uint8, robot-frame sampling of ``m_per_px``), or None
-    when it shows no ink.  ``grow_m``: how far a sheet reaches beyond its ink (quiet zone and
-    paper margin)."""
+    """The marker sheets of ``window``'s view (BGR uint8, sampled at ``m_per_px``), or None when
+    it shows no ink.  ``grow_m``: how far a sheet reaches beyond its ink (quiet zone and paper
+    margin)."""
+    valid = window.valid
     blue = np.ascontiguousarray(window_bgr[..., 0])
     k = max(3, int(round(LOCAL_MAX_M / m_per_px)) | 1)
     local_max = cv2.dilate(blue, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
@@ -70,4 +79,4 @@ def marker_mask(
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     sheet = cv2.dilate(ink.astype(np.uint8), disk).astype(bool)
     clearance = cv2.distanceTransform((~sheet).astype(np.uint8), cv2.DIST_L2, 3)
-    return MarkerMask(sheet, clearance)
+    return MarkerMask(sheet, clearance, window)

@@ -183,7 +183,7 @@ def measure_frame(
     window = regions.lattice.sample(image)
     red = window[..., 2]
     sheets = marker_mask(
-        window, regions.lattice.valid, m_per_px=config.lattice_m_per_px, grow_m=regions.sheet_grow_m
+        window, regions.lattice, m_per_px=config.lattice_m_per_px, grow_m=regions.sheet_grow_m
     )
     gradient_mask = (
         regions.lattice_mask if sheets is None else sheets.gradient_weights(regions.lattice_mask)

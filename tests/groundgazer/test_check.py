@@ -18,7 +18,7 @@ from groundgazer.localize.markers import MarkerDetection
 from groundgazer.localize.measure import FrameMeasurement
 from groundgazer.localize.overlay import overlay_geometry
 from groundgazer.localize.result import FrameResult
-from groundgazer.poses import Pose, PoseStatus
+from groundgazer.poses import Pose, PoseReason, PoseStatus
 from groundgazer.rig import Crosshair, Mount, Rig, save_rig, topdown_from_mount
 from groundgazer.sim import Simulator, preset
 
@@ -208,6 +208,20 @@ def test_text_says_why_a_frame_fails():
     assert any("x  " in line and "mm" in line for line in lines)
     assert any("GG:99,99" in line for line in lines)
     assert any("not in the floor map" in p for p in problems)
+
+
+def test_text_names_the_reason_a_pose_gives():
+    rig = _rig()
+    relative = Pose(3, 0.36, 0.1, 0.2, 5.0, PoseStatus.TRACKED, False, None, 0.05, 0.04, 0.01,
+                    PoseReason.AMBIGUOUS)  # fmt: skip
+    lines, problems = describe(FrameResult(pose=relative), rig)
+    assert "reason: ambiguous" in lines[0]
+    assert any("one sigma: x 0.050 mm" in line for line in lines)
+    assert any("several squares" in p for p in problems)
+    assert not any("no marker seen yet" in p for p in problems)  # the reason says it better
+    blind = Pose(4, 0.48, None, None, None, PoseStatus.LOST, True, reason=PoseReason.NO_LASER)
+    _, problems = describe(FrameResult(pose=blind), rig)
+    assert sum("laser" in p for p in problems) == 1
 
 
 def test_rig_without_topdown_and_no_result_still_renders():
