@@ -23,7 +23,7 @@ import numpy as np
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import wrap_deg
-from groundgazer.poses import Pose
+from groundgazer.poses import Pose, PoseStatus
 
 # Table I of the paper (real robot, hand labels): bias, MAE, 95th, 99th, max.
 PAPER_TABLE_I = {
@@ -50,10 +50,23 @@ class FrameErrors:
     e_theta_deg: np.ndarray
     wrong_square: np.ndarray
     status: tuple[str, ...]
+    # the estimate's one-sigma errors (NaN where it gives none): metres, degrees
+    sigma_x_m: np.ndarray
+    sigma_y_m: np.ndarray
+    sigma_theta_deg: np.ndarray
 
     def __post_init__(self) -> None:
         n = len(self.frame)
-        for name in ("t", "e_x_m", "e_y_m", "e_theta_deg", "wrong_square"):
+        for name in (
+            "t",
+            "e_x_m",
+            "e_y_m",
+            "e_theta_deg",
+            "wrong_square",
+            "sigma_x_m",
+            "sigma_y_m",
+            "sigma_theta_deg",
+        ):
             if getattr(self, name).shape != (n,):
                 raise ValueError(
                     f"FrameErrors.{name}: expected shape ({n},), got {getattr(self, name).shape}"
@@ -119,8 +132,70 @@ class AxisStats:
 
 
 @dataclass(frozen=True)
+class SigmaCoverage:
+    """How honest an estimate's one-sigma errors are, per axis (x, y, theta).
+
+    ``within_2sigma``: the share of poses with a sigma whose |error| <= 2 sigma (90-99 % is
+    honest; 95 % for a normal error); ``poses``: how many poses gave a sigma.
+    ``predicted_covered``: of the predicted poses with a sigma, the share whose sigma is at
+    least their |error| (a prediction should rarely claim less than it misses by);
+    ``predicted``: how many.  NaN where there are none.
+    """
+
+    within_2sigma: tuple[float, float, float]
+    poses: int
+    predicted_covered: tuple[float, float, float]
+    predicted: int
+
+    @classmethod
+    def of(cls, errors: FrameErrors) -> SigmaCoverage | None:
+        """None when the estimate gives no sigmas at all."""
+        axes = (
+            (errors.e_x_m, errors.sigma_x_m),
+            (errors.e_y_m, errors.sigma_y_m),
+            (errors.e_theta_deg, errors.sigma_theta_deg),
+        )
+        given = np.isfinite(errors.sigma_x_m) & errors.has_pose
+        if not given.any():
+            return None
+        predicted = given & (np.asarray(errors.status) == str(PoseStatus.PREDICTED))
+
+        def share(mask: np.ndarray, factor: float) -> tuple[float, float, float]:
+            if not mask.any():
+                return (float("nan"),) * 3
+            shares = [float(np.mean(np.abs(e[mask]) <= factor * s[mask])) for e, s in axes]
+            return (shares[0], shares[1], shares[2])
+
+        return cls(share(given, 2.0), int(given.sum()), share(predicted, 1.0), int(predicted.sum()))
+
+    def format(self) -> str:
+        x, y, th = (v * 100 for v in self.within_2sigma)
+        text = f"sigma: |e| <= 2 sigma for x {x:.1f}%, y {y:.1f}%, theta {th:.1f}% of {self.poses} poses"
+        if self.predicted:
+            px, py, pth = (v * 100 for v in self.predicted_covered)
+            text += (
+                f"; predicted poses with sigma >= |e|: x {px:.1f}%, y {py:.1f}%, theta {pth:.1f}%"
+                f" of {self.predicted}"
+            )
+        return text
+
+    def to_json(self) -> dict:
+        def clean(v: float) -> float | None:
+            return None if not np.isfinite(v) else round(float(v), 4)
+
+        names = ("x", "y", "theta")
+        return {
+            "within_2sigma": dict(zip(names, map(clean, self.within_2sigma), strict=True)),
+            "poses": self.poses,
+            "predicted_covered": dict(zip(names, map(clean, self.predicted_covered), strict=True)),
+            "predicted": self.predicted,
+        }
+
+
+@dataclass(frozen=True)
 class ErrorTable:
-    """The paper's Table I for one estimate: x, y in millimetres, theta in degrees."""
+    """The paper's Table I for one estimate: x, y in millimetres, theta in degrees; with the
+    honesty of its sigmas where it gives them."""
 
     x_mm: AxisStats
     y_mm: AxisStats
@@ -128,6 +203,7 @@ class ErrorTable:
     n_frames: int
     n_with_pose: int
     wrong_squares: int
+    sigma: SigmaCoverage | None = None
 
     @property
     def coverage(self) -> float:
@@ -150,6 +226,7 @@ class ErrorTable:
             "n_with_pose": self.n_with_pose,
             "coverage": clean(self.coverage),
             "wrong_squares": self.wrong_squares,
+            "sigma": None if self.sigma is None else self.sigma.to_json(),
         }
 
     def format(self, *, compare_paper: bool = False, title: str | None = None) -> str:
@@ -171,6 +248,8 @@ class ErrorTable:
             f"coverage {self.coverage * 100:.1f}% ({self.n_with_pose}/{self.n_frames} frames with a pose), "
             f"wrong square: {self.wrong_squares} frame(s)"
         )
+        if self.sigma is not None:
+            lines.append(self.sigma.format())
         return "\n".join(lines)
 
 
@@ -198,12 +277,14 @@ def compute_errors(
     et: list[float] = []
     wrong: list[bool] = []
     status: list[str] = []
+    sigmas: list[tuple[float, float, float]] = []
     for true in truth:
         if not true.has_pose:
             continue
         est = by_frame.get(true.frame)
         frames.append(true.frame)
         times.append(true.t)
+        sigmas.append(_sigmas_of(est))
         if est is None or not est.has_pose:
             ex.append(np.nan)
             ey.append(np.nan)
@@ -228,7 +309,18 @@ def compute_errors(
         e_theta_deg=np.asarray(et, dtype=np.float64),
         wrong_square=np.asarray(wrong, dtype=bool),
         status=tuple(status),
+        sigma_x_m=np.asarray([s[0] for s in sigmas], dtype=np.float64),
+        sigma_y_m=np.asarray([s[1] for s in sigmas], dtype=np.float64),
+        sigma_theta_deg=np.asarray([s[2] for s in sigmas], dtype=np.float64),
     )
+
+
+def _sigmas_of(pose: Pose | None) -> tuple[float, float, float]:
+    """(sigma x m, sigma y m, sigma theta deg), NaN where not given."""
+    if pose is None or pose.sigma_x_mm is None or pose.sigma_y_mm is None:
+        return (np.nan, np.nan, np.nan)
+    theta = pose.sigma_theta_deg if pose.sigma_theta_deg is not None else np.nan
+    return (pose.sigma_x_mm / 1000.0, pose.sigma_y_mm / 1000.0, theta)
 
 
 def table_from_errors(errors: FrameErrors) -> ErrorTable:
@@ -239,6 +331,7 @@ def table_from_errors(errors: FrameErrors) -> ErrorTable:
         n_frames=len(errors.frame),
         n_with_pose=int(np.count_nonzero(errors.has_pose)),
         wrong_squares=int(np.count_nonzero(errors.wrong_square)),
+        sigma=SigmaCoverage.of(errors),
     )
 
 

@@ -116,3 +116,28 @@ def test_score_command_missing_file(tmp_path, capsys):
     )
     assert code == 2
     assert "file not found" in capsys.readouterr().err
+
+
+def test_sigma_coverage_counts_errors_within_two_sigma_and_honest_predictions() -> None:
+    truth = [Pose(k, 0.1 * k, 1.0, 1.0, 0.0, PoseStatus.MEASURED) for k in range(10)]
+    # errors of 0.1 mm with sigma 0.1 mm (1 sigma), except frame 7: 0.5 mm (5 sigma)
+    estimate = [
+        Pose(k, 0.1 * k, 1.0 + (0.0005 if k == 7 else 0.0001), 1.0, 0.01, PoseStatus.TRACKED,
+             True, None, 0.1, 0.1, 0.02)
+        for k in range(8)
+    ] + [
+        # two predictions: one says 2 mm and misses by 1 mm, one says 0.5 mm and misses by 1 mm
+        Pose(8, 0.8, 1.001, 1.0, 0.0, PoseStatus.PREDICTED, True, None, 2.0, 2.0, 0.5),
+        Pose(9, 0.9, 1.001, 1.0, 0.0, PoseStatus.PREDICTED, True, None, 0.5, 0.5, 0.5),
+    ]  # fmt: skip
+    table = error_table(truth, estimate)
+    sigma = table.sigma
+    assert sigma is not None and sigma.poses == 10 and sigma.predicted == 2
+    assert sigma.within_2sigma[0] == pytest.approx(0.9)  # frame 7: 5 sigma out
+    assert sigma.within_2sigma[1] == 1.0 and sigma.within_2sigma[2] == 1.0
+    assert sigma.predicted_covered[0] == pytest.approx(0.5)
+    assert "|e| <= 2 sigma for x 90.0%" in table.format()
+    assert table.to_json()["sigma"]["predicted"] == 2
+    # an estimate without sigmas has no such line
+    plain = [Pose(k, 0.1 * k, 1.0, 1.0, 0.0, PoseStatus.TRACKED) for k in range(10)]
+    assert error_table(truth, plain).sigma is None
