@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from groundgazer.sim.trajectory import Trajectory
+from groundgazer.sim.trajectory import Loop
 
 OBJECT_KINDS = ("shoe", "box")
 
@@ -50,7 +50,7 @@ class FloorObject:
 
 
 def floor_objects_along(
-    trajectory: Trajectory,
+    trajectory: Loop,
     *,
     per_m: float,
     offset_m: tuple[float, float],

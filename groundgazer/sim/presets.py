@@ -4,7 +4,15 @@
 ``preset("paper")`` a drive like the paper's (8.33 frames/s, up to 0.3 m/s,
 moderate noise, slight blur, JPEG, mild vibration, occasional occlusion),
 ``preset("hard")`` close to the sampling limit (half a square per frame) with
-strong blur, vibration, noise, uneven light and frequent occlusion.
+strong blur, vibration, noise, uneven light and frequent occlusion,
+``preset("real")`` a floor as a lab lays it and a rig as it is built: hand-taped
+markers in a dense layout, a drive over and beside them and through lattice
+corners, a wavy mat, print errors, an imperfect laser, lamp glare, the robot's
+shadow and dust, on top of ``paper``'s camera (docs/simulator.md has each fault
+with its magnitude).  ``preset("real-layout")`` is ``clean`` with only ``real``'s
+markers and drive: what markers near the crosshair cost, without image faults.
+
+Every fault is a field, off by default, so one can be switched on alone.
 
 Change anything with ``dataclasses.replace(preset("paper"), mount=..., laser=False)``.
 Colours are BGR in 8-bit digital numbers (DN) as they appear at the image centre.
@@ -22,7 +30,7 @@ from groundgazer.errors import GroundGazerError
 from groundgazer.floor import FloorMap
 from groundgazer.rig import Mount
 
-PRESET_NAMES = ("clean", "paper", "hard")
+PRESET_NAMES = ("clean", "paper", "hard", "real", "real-layout")
 PAPER_FPS = 25.0 / 3.0  # 8.33 frames/s, dt = 0.12 s
 
 
@@ -119,6 +127,56 @@ class SimConfig:
     intruder_reach: tuple[float, float] = (0.08, 0.3)
     intruder_deep_fraction: float = 0.0  # fraction of intruders that reach the crosshair
 
+    # --- markers as a lab lays them (layout.py); floor.yaml keeps each nominal square and up_deg
+    # None: the floor's own markers; "every_third": one in every third square both ways (blue ones
+    # on a white sheet); "white_region": every white square of the floor's middle third
+    marker_layout: str | None = None
+    marker_layout_size: float = 0.7  # printed edge of the layout's markers (fraction of a square)
+    marker_size_range: tuple[float, float] | None = None  # per-marker edge, uniform (fraction)
+    marker_turn_deg: float = 0.0  # each sheet turned uniformly in +-this, not in the map
+    marker_offset: float = (
+        0.0  # sheet centre off by uniform +-this per axis (fraction), not in the map
+    )
+
+    # --- the drive: "loop" (a smooth seeded loop) or "features" (waypoints.py: over and beside
+    # markers, through lattice corners, along edges; a frame exactly at every waypoint)
+    drive: str = "loop"
+    feature_spacing_m: float = 0.35  # distance along the loop between two waypoints
+
+    # --- a mat that is not flat (mat.py): three waves of rms = one wave of this amplitude, a fold
+    mat_wave_amplitude_m: float = 0.0
+    mat_wavelength_m: tuple[float, float] = (0.3, 0.6)
+    mat_fold_height_m: float = 0.0  # a ridge across the middle of the floor, Gaussian profile
+    mat_fold_width_m: float = 0.015  # its sigma
+
+    # --- print errors of the mat (printing.py); the map keeps the nominal edges
+    print_bleed_m: float = 0.0  # the blue grows by this on every edge
+    print_edge_error_m: float = 0.0  # std of each square edge's own offset (clipped at 2.5 std)
+    print_edge_rag_m: float = 0.0  # std of the ragged edge's noise along it
+    print_edge_rag_length_m: float = 0.0005  # its correlation length
+    print_scale_error: float = (
+        0.0  # the print is (1 + this) times the map's size (truth in map units)
+    )
+
+    # --- laser faults (laser.py); the crosshair centre stays the robot origin
+    laser_arm_deg: tuple[float, float] = (0.0, 90.0)  # directions of the x and y arms in R (deg)
+    laser_sagitta_m: tuple[float, float] = (0.0, 0.0)  # bow of each arm over laser_sagitta_chord_m
+    laser_sagitta_chord_m: float = 0.3  # the chord (centred on the crosshair) the sagitta is over
+    laser_arm_gain: tuple[float, float] = (1.0, 1.0)  # brightness of each arm
+    laser_gain_gradient: tuple[float, float] = (0.0, 0.0)  # brightness change along each arm
+
+    # --- glare of ceiling lamps on a glossy mat, the robot's shadow (lighting.py)
+    glare_peak_dn: float = 0.0  # DN added at the centre of a lamp's reflection; 0: no glare
+    glare_lobe_deg: float = 4.0  # angular sigma of the mat's glossy lobe
+    lamp_spacing_m: float = 3.0
+    lamp_height_m: float = 2.7
+    shadow_depth: float = 0.0  # share of the room light the robot's body takes away; 0: none
+    shadow_box_robot_m: tuple[float, float, float, float] = (-0.6, -0.05, -0.4, 0.08)  # x0 x1 y0 y1
+    shadow_penumbra_m: float = 0.04  # width of its soft edge
+
+    # --- dust and debris fixed on the floor (debris.py)
+    dust_per_m2: float = 0.0
+
     def __post_init__(self) -> None:
         if not self.fps > 0:
             raise SimConfigError(f"fps: expected a positive number, got {self.fps!r}")
@@ -146,6 +204,72 @@ class SimConfig:
             raise SimConfigError(f"lens_blur_px: expected >= 0, got {self.lens_blur_px!r}")
         if self.laser_arm_m <= self.laser_fade_m or self.laser_fade_m < 0:
             raise SimConfigError("laser_arm_m/laser_fade_m: expected arm > fade >= 0")
+        self._check_faults()
+
+    def _check_faults(self) -> None:
+        from groundgazer.sim.layout import MARKER_LAYOUTS
+
+        if self.marker_layout is not None and self.marker_layout not in MARKER_LAYOUTS:
+            raise SimConfigError(
+                f"marker_layout: expected None or one of {', '.join(MARKER_LAYOUTS)}, got {self.marker_layout!r}"
+            )
+        if not 0 < self.marker_layout_size <= 1:
+            raise SimConfigError(
+                f"marker_layout_size: expected a fraction of a square in (0, 1], got {self.marker_layout_size!r}"
+            )
+        if self.marker_size_range is not None and not (
+            0 < self.marker_size_range[0] <= self.marker_size_range[1] <= 1
+        ):
+            raise SimConfigError(
+                f"marker_size_range: expected 0 < low <= high <= 1 (fractions of a square), got {self.marker_size_range!r}"
+            )
+        if not 0 <= self.marker_offset < 0.5 or not 0 <= self.marker_turn_deg <= 45:
+            raise SimConfigError(
+                "marker_offset/marker_turn_deg: expected 0 <= offset < 0.5 squares, 0 <= turn <= 45 deg, "
+                f"got {self.marker_offset!r}, {self.marker_turn_deg!r}"
+            )
+        if self.drive not in ("loop", "features"):
+            raise SimConfigError(f"drive: expected loop or features, got {self.drive!r}")
+        if not self.feature_spacing_m > 0:
+            raise SimConfigError(
+                f"feature_spacing_m: expected a positive length, got {self.feature_spacing_m!r}"
+            )
+        lengths = (self.mat_wave_amplitude_m, self.mat_fold_height_m, self.print_bleed_m)
+        if min(lengths) < 0 or self.print_edge_error_m < 0 or self.print_edge_rag_m < 0:
+            raise SimConfigError("mat and print magnitudes: expected lengths >= 0")
+        if not 0 < self.mat_wavelength_m[0] <= self.mat_wavelength_m[1]:
+            raise SimConfigError(
+                f"mat_wavelength_m: expected 0 < low <= high, got {self.mat_wavelength_m!r}"
+            )
+        if self.mat_fold_width_m <= 0 or self.print_edge_rag_length_m <= 0:
+            raise SimConfigError("mat_fold_width_m/print_edge_rag_length_m: expected > 0")
+        if not -0.05 < self.print_scale_error < 0.05:
+            raise SimConfigError(
+                f"print_scale_error: expected a small fraction (|e| < 0.05), got {self.print_scale_error!r}"
+            )
+        if self.laser_sagitta_chord_m <= 0 or min(self.laser_arm_gain) < 0:
+            raise SimConfigError(
+                "laser_sagitta_chord_m: expected > 0; laser_arm_gain: expected >= 0"
+            )
+        if max(abs(g) for g in self.laser_gain_gradient) >= 1:
+            raise SimConfigError(
+                f"laser_gain_gradient: expected |g| < 1 (the arm's brightness stays positive), got {self.laser_gain_gradient!r}"
+            )
+        if not 0 <= self.shadow_depth < 1 or self.glare_peak_dn < 0 or self.dust_per_m2 < 0:
+            raise SimConfigError(
+                "shadow_depth: expected 0 <= depth < 1; glare_peak_dn, dust_per_m2: expected >= 0"
+            )
+        if self.glare_lobe_deg <= 0 or self.lamp_spacing_m <= 0 or self.lamp_height_m <= 0:
+            raise SimConfigError("glare_lobe_deg/lamp_spacing_m/lamp_height_m: expected > 0")
+
+    @property
+    def laser_curvature_per_m(self) -> tuple[float, float]:
+        """Each arm's curvature (1/m) from its sagitta over the chord: 8 S / L^2."""
+        chord = self.laser_sagitta_chord_m
+        return (
+            8.0 * self.laser_sagitta_m[0] / chord**2,
+            8.0 * self.laser_sagitta_m[1] / chord**2,
+        )
 
 
 _PRESETS: dict[str, dict] = {
@@ -195,10 +319,41 @@ _PRESETS: dict[str, dict] = {
         intruder_deep_fraction=0.08,
     ),
 }
+# What a lab's floor and rig are like (docs/simulator.md gives the reasons for each number).
+_REAL_LAYOUT = dict(
+    marker_layout="every_third",
+    marker_size_range=(0.6, 1.0),
+    marker_turn_deg=3.0,
+    marker_offset=0.1,
+    drive="features",
+    turn_rate_max_dps=90.0,
+)
+_REAL_FAULTS = dict(
+    mat_wave_amplitude_m=0.0015,
+    mat_wavelength_m=(0.3, 0.6),
+    mat_fold_height_m=0.0015,
+    mat_fold_width_m=0.015,
+    print_bleed_m=0.00015,
+    print_edge_error_m=0.00005,
+    print_edge_rag_m=0.0001,
+    print_edge_rag_length_m=0.0005,
+    print_scale_error=0.001,
+    laser_arm_deg=(0.2, 90.7),
+    laser_sagitta_m=(0.00035, 0.0003),
+    laser_sagitta_chord_m=0.3,
+    laser_arm_gain=(1.0, 0.6),
+    laser_gain_gradient=(0.25, -0.2),
+    glare_peak_dn=320.0,
+    glare_lobe_deg=4.0,
+    shadow_depth=0.4,
+    dust_per_m2=4.0,
+)
+_PRESETS["real"] = {**_PRESETS["paper"], **_REAL_LAYOUT, **_REAL_FAULTS}
+_PRESETS["real-layout"] = {**_PRESETS["clean"], **_REAL_LAYOUT}
 
 
 def preset(name: str) -> SimConfig:
-    """The named preset (``clean``, ``paper`` or ``hard``); SimConfigError naming the valid ones otherwise."""
+    """The named preset (``PRESET_NAMES``); SimConfigError naming the valid ones otherwise."""
     if name not in _PRESETS:
         raise SimConfigError(f"unknown preset {name!r}; expected one of {', '.join(PRESET_NAMES)}")
     return SimConfig(name=name, **_PRESETS[name])

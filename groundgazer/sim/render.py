@@ -3,7 +3,8 @@
 For every output pixel the viewing ray at the pixel centre (``rays.ray_field``,
 computed once per camera and shared) is turned into W by the frame's camera pose
 and cut with the floor z = 0: one homography applied to the ray, exact also for
-fisheye rays beyond 90 deg.  A pixel's n = S x S samples (``ExposureSamples``:
+fisheye rays beyond 90 deg.  On a mat that is not flat (``mat.py``) that cut is
+moved along the ray onto the height field.  A pixel's n = S x S samples (``ExposureSamples``:
 an n-rooks pattern, point-symmetric about the pixel centre) sit along the local
 Jacobian of that map (central differences of the exact per-pixel floor points),
 and each sample has its own time inside the exposure (stratified, with a
@@ -31,7 +32,8 @@ import cv2
 import numpy as np
 
 from groundgazer.camera import CameraModel
-from groundgazer.sim.laser import LaserSpec
+from groundgazer.sim.laser import LaserSamples, LaserSpec
+from groundgazer.sim.mat import PaddedHeights
 from groundgazer.sim.occlusion import FloorObject
 from groundgazer.sim.rays import ExposureSamples, RayField, ray_field
 from groundgazer.sim.shading import (
@@ -43,6 +45,7 @@ from groundgazer.sim.shading import (
 )
 
 _TILE_ROWS = 32
+PRINT_DETAIL_M = 0.006  # pixels spanning more floor than this show the print's nominal edges
 _W_MIN = 1.0 / 200.0  # rays meeting the floor farther than 200 camera heights count as misses
 
 
@@ -61,6 +64,7 @@ class FloorView:
     theta_rad: float
     velocity: tuple[float, float, float]
     square_size_m: float
+    mat: PaddedHeights | None = None  # None: the floor is the plane z = 0
 
     def homography(self) -> np.ndarray:
         """3x3 M: ray d -> (X, Y) padded square units = (M0 d, M1 d) / M2 d, with M2 d > 0 for rays that go down.
@@ -132,42 +136,21 @@ class _Pixels:
         return _Pixels(X, Y, Jxu, Jxv, Jyu, Jyv, motion)
 
 
-class _LaserSamples:
-    """Accumulates the laser light that each sample of the lit pixels receives, per surface."""
-
-    def __init__(
-        self, px: _Pixels, lit: np.ndarray, view: FloorView, laser: LaserSpec, surface: SurfaceCodes
-    ):
-        s = view.square_size_m
-        rx, ry = view.robot_padded()
-        # local padded squares -> robot metres
-        c, sn = np.float32(np.cos(view.theta_rad) * s), np.float32(np.sin(view.theta_rad) * s)
-        dx, dy = px.X.take(lit) - np.float32(rx), px.Y.take(lit) - np.float32(ry)
-        self.x, self.y = c * dx + sn * dy, c * dy - sn * dx
-        jxu, jxv, jyu, jyv = (a.take(lit) for a in (px.Jxu, px.Jxv, px.Jyu, px.Jyv))
-        self.ju_x, self.ju_y = c * jxu + sn * jyu, c * jyu - sn * jxu
-        self.jv_x, self.jv_y = c * jxv + sn * jyv, c * jyv - sn * jxv
-        # The arms fade over centimetres: their factor is constant over a pixel.
-        self.arm_x, self.arm_y = laser.arm_factor(self.x), laser.arm_factor(self.y)
-        self.lit = lit
-        self.laser = laser
-        self.surface = surface
-        self.light = np.zeros((lit.size, 4), dtype=np.float32)
-
-    def add(self, du: float, dv: float, code: np.ndarray) -> None:
-        """Add the light at sample offset (du, dv) px, landing on surfaces ``code`` (all pixels)."""
-        x_r = self.x + self.ju_x * np.float32(du) + self.jv_x * np.float32(dv)
-        y_r = self.y + self.ju_y * np.float32(du) + self.jv_y * np.float32(dv)
-        codes = self.surface
-        under = code.take(self.lit)
-        exponent = np.where(
-            under == codes.blue, self.laser.exponent_blue, self.laser.exponent_white
-        )
-        irradiance = self.arm_x * np.exp(y_r * y_r * exponent) + self.arm_y * np.exp(
-            x_r * x_r * exponent
-        )
-        for column, surface_code in enumerate((codes.blue, codes.white, codes.ink, codes.object)):
-            self.light[:, column] += np.where(under == surface_code, irradiance, np.float32(0.0))
+def _laser_samples(
+    px: _Pixels, lit: np.ndarray, view: FloorView, laser: LaserSpec, surface: SurfaceCodes
+) -> LaserSamples:
+    """The lit pixels' floor points and pixel steps in R (metres), ready to take the samples' light."""
+    s = view.square_size_m
+    rx, ry = view.robot_padded()
+    # local padded squares -> robot metres
+    c, sn = np.float32(np.cos(view.theta_rad) * s), np.float32(np.sin(view.theta_rad) * s)
+    dx, dy = px.X.take(lit) - np.float32(rx), px.Y.take(lit) - np.float32(ry)
+    x, y = c * dx + sn * dy, c * dy - sn * dx
+    jxu, jxv, jyu, jyv = (a.take(lit) for a in (px.Jxu, px.Jxv, px.Jyu, px.Jyv))
+    ju = (c * jxu + sn * jyu, c * jyu - sn * jxu)
+    jv = (c * jxv + sn * jyv, c * jyv - sn * jxv)
+    codes = (surface.blue, surface.white, surface.ink, surface.object)
+    return LaserSamples(laser, lit, x, y, ju, jv, codes)
 
 
 class FloorRenderer:
@@ -238,6 +221,15 @@ class FloorRenderer:
         (x_lo, x_hi), (y_lo, y_hi) = self.shader.coordinate_range
         X = (M[0, 0] * dx + M[0, 1] * dy + M[0, 2] * dz) * inv_w
         Y = (M[1, 0] * dx + M[1, 1] * dy + M[1, 2] * dz) * inv_w
+        if view.mat is not None:
+            # The ray's horizontal run per unit of descent, (R d)_xy / (-(R d)_z): moves the cut with
+            # z = 0 onto the mat (``mat.py``); before the Jacobians, so they include the slope.
+            R = view.R_world_camera.astype(np.float32)
+            run_x = (R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz) * inv_w
+            run_y = (R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz) * inv_w
+            run_x[missed] = 0.0
+            run_y[missed] = 0.0
+            view.mat.intersect(X, Y, run_x, run_y)
         X[missed] = x_lo
         Y[missed] = y_lo
         for field, lo, hi in ((X, x_lo, x_hi), (Y, y_lo, y_hi)):
@@ -278,7 +270,8 @@ class FloorRenderer:
         """Write the tile's code sums into ``out``; returns (local flat index, light) of lit pixels, or None."""
         n = self.samples.count
         ex, ey = self._sample_reach(pixels)
-        code, single = self._one_surface(pixels, ex, ey)
+        printable = self._printable(ex, ey, view.square_size_m)
+        code, single = self._one_surface(pixels, ex, ey, printable)
         object_masks, lit_mask = self._special(pixels, view, laser, objects, ex, ey)
         for mask in [m for _, m in object_masks] + [lit_mask]:
             if mask is not None:
@@ -291,7 +284,8 @@ class FloorRenderer:
             return None
         lit = np.flatnonzero(lit_mask.take(mixed)) if lit_mask is not None else None
         placed = [(item, np.flatnonzero(mask.take(mixed))) for item, mask in object_masks]
-        sums, light = self._shade_samples(pixels.take(mixed), view, laser, placed, lit)
+        fine = printable.take(mixed) if printable is not None else None
+        sums, light = self._shade_samples(pixels.take(mixed), view, laser, placed, lit, fine)
         out[mixed] = sums
         if light is None:
             return None
@@ -310,17 +304,35 @@ class FloorRenderer:
         ey += np.float32(1e-5)
         return ex, ey
 
+    def _printable(self, ex: np.ndarray, ey: np.ndarray, square_size_m: float) -> np.ndarray | None:
+        """Pixels fine enough to show the print's edge errors (None: the print has none).
+
+        A pixel whose samples span more than ``PRINT_DETAIL_M`` of floor would change by
+        less than a few per cent of its area; it is shaded with the nominal edges.
+        """
+        if self.shader.printing is None:
+            return None
+        limit = np.float32(0.5 * PRINT_DETAIL_M / square_size_m)
+        return (ex < limit) & (ey < limit)
+
     def _one_surface(
-        self, pixels: _Pixels, ex: np.ndarray, ey: np.ndarray
+        self, pixels: _Pixels, ex: np.ndarray, ey: np.ndarray, printable: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """(code, single): the surface code of pixels whose samples all see one surface, and which those are.
 
         One plain square, one plain cell of a marker's square, one marker module, or only
         the background beyond the floor's edge: one lookup instead of one per sample.
+        ``printable`` pixels also count as near an edge within the print's margin of it.
         """
         C = np.float32(CELLS_PER_SQUARE)
-        square_x, square_y = np.floor(pixels.X - ex), np.floor(pixels.Y - ey)
-        single = (square_x == np.floor(pixels.X + ex)) & (square_y == np.floor(pixels.Y + ey))
+        if printable is None:
+            square_x, square_y = np.floor(pixels.X - ex), np.floor(pixels.Y - ey)
+            single = (square_x == np.floor(pixels.X + ex)) & (square_y == np.floor(pixels.Y + ey))
+        else:
+            margin = np.where(printable, np.float32(self.shader.print_margin), np.float32(0.0))
+            px, py = ex + margin, ey + margin
+            square_x, square_y = np.floor(pixels.X - px), np.floor(pixels.Y - py)
+            single = (square_x == np.floor(pixels.X + px)) & (square_y == np.floor(pixels.Y + py))
         code = self.shader.square_codes(square_x.astype(np.int64), square_y.astype(np.int64))
         in_marker_square = np.flatnonzero(single & (code < 0))
         if in_marker_square.size:
@@ -398,11 +410,7 @@ class FloorRenderer:
         band = np.float32(laser.reach_m) + (ex.take(candidates) + ey.take(candidates)) * np.float32(
             s
         )
-        arm = np.float32(laser.arm_m) + band
-        near = ((np.abs(y_r) < band) & (np.abs(x_r) < arm)) | (
-            (np.abs(x_r) < band) & (np.abs(y_r) < arm)
-        )
-        lit[candidates[near]] = True
+        lit[candidates[laser.near_lines(x_r, y_r, band)]] = True
         return object_masks, lit
 
     def _shade_samples(
@@ -412,8 +420,10 @@ class FloorRenderer:
         laser: LaserSpec | None,
         placed: list[tuple[FloorObject, np.ndarray]],
         lit: np.ndarray | None,
+        printable: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Sample by sample: code sums of the pixels ``px``, and the laser light of those at ``lit``."""
+        """Sample by sample: code sums of the pixels ``px``, and the laser light of those at ``lit``;
+        the print's edge errors on the ``printable`` ones."""
         n = self.samples.count
         object_code = float(self.surface.object)
         sums = np.zeros(px.X.size, dtype=np.float32)
@@ -421,7 +431,7 @@ class FloorRenderer:
         ys = np.empty_like(sums)
         beam = None
         if laser is not None and lit is not None and lit.size:
-            beam = _LaserSamples(px, lit, view, laser, self.surface)
+            beam = _laser_samples(px, lit, view, laser, self.surface)
         # Per pixel: the sample cloud's centre (with the pixel's time jitter) and its axes.
         columns: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]]
         if px.motion is not None:
@@ -441,7 +451,7 @@ class FloorRenderer:
                 if vel is not None and tau != 0.0:
                     cv2.scaleAdd(vel, tau, coord, dst=coord)
                 coord += base
-            code = self.shader.codes(xs, ys)
+            code = self.shader.codes(xs, ys, printable)
             apply_objects(
                 code, xs, ys, placed, square_size_m=view.square_size_m, object_code=object_code
             )

@@ -17,12 +17,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from groundgazer.floor import FloorMap
 from groundgazer.markers import marker_modules
 from groundgazer.sim.occlusion import FloorObject
+
+if TYPE_CHECKING:
+    from groundgazer.sim.printing import PrintErrors
 
 SURFACES = ("blue", "white", "ink", "background", "object")
 PAD_SQUARES = (
@@ -102,15 +106,54 @@ class _AlikeMarkers:
     under: float  # code of the squares they lie on
 
 
+@dataclass(frozen=True)
+class MarkerPrint:
+    """Where a marker's sheet really lies: its centre ``offset_squares`` (W axes, squares) from its
+    square's centre, its top edge turned ``turn_deg`` from the map's ``up_deg`` (taped by hand)."""
+
+    offset_squares: tuple[float, float] = (0.0, 0.0)
+    turn_deg: float = 0.0
+
+
+def sheet_cell_box(
+    centre_squares: tuple[float, float], size_squares: float, angle_rad: float
+) -> tuple[int, int, int, int]:
+    """Cells (x0, x1, y0, y1; half-open, floor cell indices) that a sheet's bounding box touches.
+
+    ``centre_squares``: the sheet centre in squares from the floor origin; ``size_squares``:
+    its edge; ``angle_rad``: its turn.
+    """
+    C = CELLS_PER_SQUARE
+    half = 0.5 * size_squares * (abs(math.cos(angle_rad)) + abs(math.sin(angle_rad)))
+    cx, cy = centre_squares
+    return (
+        math.floor((cx - half) * C + 1e-9),
+        math.ceil((cx + half) * C - 1e-9),
+        math.floor((cy - half) * C + 1e-9),
+        math.ceil((cy + half) * C - 1e-9),
+    )
+
+
 class FloorShader:
     """Surface codes of floor points: chessboard, markers (module lookup), background off the map.
 
+    ``prints`` (one per marker, or None): markers as really laid, off their map place; a
+    sheet may then reach into the squares around its own (each square is reached by at
+    most one sheet).  ``printing``: edge errors of the mat's print (``printing.PrintErrors``).
     Built once per floor; it only reads afterwards, so one shader serves many threads.
     """
 
-    def __init__(self, floor: FloorMap, codes: SurfaceCodes) -> None:
+    def __init__(
+        self,
+        floor: FloorMap,
+        codes: SurfaceCodes,
+        *,
+        prints: tuple[MarkerPrint, ...] | None = None,
+        printing: PrintErrors | None = None,
+    ) -> None:
         self.floor = floor
         self.surface = codes
+        self.printing = printing
         P, C = PAD_SQUARES, CELLS_PER_SQUARE
         cols, rows = floor.columns, floor.rows
         self.size_squares = (cols + 2 * P, rows + 2 * P)
@@ -120,20 +163,32 @@ class FloorShader:
         squares = np.full((rows + 2 * P, cols + 2 * P), codes.background, dtype=np.float32)
         squares[P:-P, P:-P] = np.where(blue, codes.blue, codes.white)
         cells = np.repeat(np.repeat(squares, C, axis=0), C, axis=1)
-        atlas, offsets, modules_n, inv_size, ups, under = [], [], [], [], [], []
+        if prints is not None and len(prints) != len(floor.markers):
+            raise ValueError(f"prints: expected {len(floor.markers)}, got {len(prints)}")
+        self._placed = prints is not None
+        squares_flagged = squares.copy()
+        atlas, offsets, modules_n, inv_size, ups, under, centres = [], [], [], [], [], [], []
         start = 0
         for index, marker in enumerate(floor.markers):
             i, j = marker.square
             size = floor.marker_size_m(marker) / floor.square_size_m
             up = math.radians(marker.up_deg)
             under.append(squares[j + P, i + P])
-            # Flag the cells the marker can touch (its axis-aligned bounding box): -(index + 1).
-            half = 0.5 * size * (abs(math.cos(up)) + abs(math.sin(up)))
-            lo = max(0, math.floor((0.5 - half) * C + 1e-9))
-            hi = min(C, math.ceil((0.5 + half) * C - 1e-9))
-            cells[(j + P) * C + lo : (j + P) * C + hi, (i + P) * C + lo : (i + P) * C + hi] = -(
-                index + 1
-            )
+            if prints is None:
+                # Flag the cells the marker can touch (its axis-aligned bounding box): -(index + 1).
+                half = 0.5 * size * (abs(math.cos(up)) + abs(math.sin(up)))
+                lo = max(0, math.floor((0.5 - half) * C + 1e-9))
+                hi = min(C, math.ceil((0.5 + half) * C - 1e-9))
+                cells[(j + P) * C + lo : (j + P) * C + hi, (i + P) * C + lo : (i + P) * C + hi] = -(
+                    index + 1
+                )
+                squares_flagged[j + P, i + P] = -(index + 1)
+            else:
+                placed = prints[index]
+                up += math.radians(placed.turn_deg)
+                centre = (i + 0.5 + placed.offset_squares[0], j + 0.5 + placed.offset_squares[1])
+                centres.append((centre[0] + P, centre[1] + P))
+                self._flag_sheet(cells, squares_flagged, index, sheet_cell_box(centre, size, up))
             grid = marker_modules(marker)
             atlas.append(np.where(grid, codes.ink, codes.white).astype(np.float32).reshape(-1))
             offsets.append(start)
@@ -143,10 +198,9 @@ class FloorShader:
             ups.append(up)
         self._cells = np.ascontiguousarray(cells.reshape(-1))
         # The same table at one entry per square: marker squares hold -(index + 1) as a whole.
-        squares_flagged = squares.copy()
-        for index, marker in enumerate(floor.markers):
-            squares_flagged[marker.square[1] + P, marker.square[0] + P] = -(index + 1)
         self._squares = np.ascontiguousarray(squares_flagged.reshape(-1))
+        self._plain_squares = np.ascontiguousarray(squares.reshape(-1))
+        self._centres = np.asarray(centres, dtype=np.float32).reshape(-1, 2)
         self._square_stride = cols + 2 * P
         # Flat cell indices stay exact in float32 below 2**24 (floors up to ~800 squares a side).
         self._float_index = cells.size < 2**24
@@ -162,7 +216,7 @@ class FloorShader:
             self._under = np.asarray(under, dtype=np.float32)
             # The usual floor: every marker alike (same size, turn, grid, background) -> scalars, no gathers.
             columns = (self._cos_up, self._sin_up, self._inv_size, self._modules, self._under)
-            if all(np.all(a == a[0]) for a in columns):
+            if not self._placed and all(np.all(a == a[0]) for a in columns):
                 self._uniform = _AlikeMarkers(
                     cos_up=float(self._cos_up[0]),
                     sin_up=float(self._sin_up[0]),
@@ -170,6 +224,34 @@ class FloorShader:
                     modules=int(self._modules[0]),
                     under=float(self._under[0]),
                 )
+
+    def _flag_sheet(
+        self,
+        cells: np.ndarray,
+        squares: np.ndarray,
+        index: int,
+        box: tuple[int, int, int, int],
+    ) -> None:
+        """Flag a placed sheet's cells and every square they reach with -(index + 1)."""
+        P, C = PAD_SQUARES, CELLS_PER_SQUARE
+        x0, x1, y0, y1 = (v + P * C for v in box)
+        x0, y0 = max(0, x0), max(0, y0)
+        x1, y1 = min(cells.shape[1], x1), min(cells.shape[0], y1)
+        sx0, sx1, sy0, sy1 = x0 // C, (x1 - 1) // C + 1, y0 // C, (y1 - 1) // C + 1
+        taken = squares[sy0:sy1, sx0:sx1]
+        if np.any(taken < 0):
+            other = int(-taken[taken < 0][0]) - 1
+            raise ValueError(
+                f"marker {self.floor.markers[index].payload!r} reaches a square that marker "
+                f"{self.floor.markers[other].payload!r} reaches too; move or shrink one"
+            )
+        squares[sy0:sy1, sx0:sx1] = -(index + 1)
+        cells[y0:y1, x0:x1] = -(index + 1)
+
+    @property
+    def print_margin(self) -> float:
+        """How far (squares) the print's edges may lie from the map's: pixels nearer are sampled."""
+        return 0.0 if self.printing is None else self.printing.margin_squares
 
     @property
     def coordinate_range(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -198,8 +280,13 @@ class FloorShader:
         index += square_x
         return self._squares.take(index, mode="wrap")
 
-    def codes(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-        """Surface codes (float32) of points in padded square units (positive, inside the table)."""
+    def codes(
+        self, xs: np.ndarray, ys: np.ndarray, printable: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Surface codes (float32) of points in padded square units (positive, inside the table).
+
+        ``printable`` (bool, same shape): the points that show the print's edge errors (all if None).
+        """
         C = np.float32(CELLS_PER_SQUARE)
         if self._float_index:
             # One float->int conversion instead of two: the flat index is exact in float32.
@@ -209,15 +296,19 @@ class FloorShader:
             code = self._cells.take(flat.astype(np.int64), mode="wrap")
         else:
             code = self.cell_codes((xs * C).astype(np.int64), (ys * C).astype(np.int64))
+        if self.printing is not None:
+            self.printing.apply(code, xs, ys, self.surface, printable)
         if self.has_markers:
             on_marker = np.flatnonzero(code < 0)
             if on_marker.size:
                 x, y = xs.take(on_marker), ys.take(on_marker)
-                code[on_marker] = self._marker_codes(
-                    x - np.floor(x) - np.float32(0.5),
-                    y - np.floor(y) - np.float32(0.5),
-                    (-code.take(on_marker)).astype(np.int64) - 1,
-                )
+                index = (-code.take(on_marker)).astype(np.int64) - 1
+                if self._placed:
+                    code[on_marker] = self._placed_marker_codes(x, y, index)
+                else:
+                    code[on_marker] = self._marker_codes(
+                        x - np.floor(x) - np.float32(0.5), y - np.floor(y) - np.float32(0.5), index
+                    )
         return code
 
     def _marker_frame(self, index: np.ndarray) -> tuple:
@@ -241,11 +332,21 @@ class FloorShader:
         return c, s, (np.float32(0.5) * modules).astype(np.float32), modules
 
     def _module_lookup(
-        self, column: np.ndarray, row: np.ndarray, index: np.ndarray, modules
+        self,
+        column: np.ndarray,
+        row: np.ndarray,
+        index: np.ndarray,
+        modules,
+        under: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Codes at integer-valued module coordinates (float arrays) of markers ``index``."""
+        """Codes at integer-valued module coordinates (float arrays) of markers ``index``.
+
+        ``under``: the codes beside the sheet (default: the colour of the marker's square).
+        """
         inside = (column >= 0) & (column < modules) & (row >= 0) & (row < modules)
-        if self._uniform is not None:
+        if under is not None:
+            out = under
+        elif self._uniform is not None:
             out = np.full(column.shape, self._uniform.under, dtype=np.float32)
         else:
             out = self._under.take(index)
@@ -263,6 +364,21 @@ class FloorShader:
         row = np.floor(half - u * c - v * s)
         return self._module_lookup(column, row, index, modules)
 
+    def _placed_marker_codes(self, X: np.ndarray, Y: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """Codes of points (padded square units) in the bounding boxes of placed sheets ``index``."""
+        c, s, half, modules = self._marker_frame(index)
+        u = X - self._centres[:, 0].take(index)
+        v = Y - self._centres[:, 1].take(index)
+        column = np.floor(u * s - v * c + half)
+        row = np.floor(half - u * c - v * s)
+        return self._module_lookup(column, row, index, modules, self._chessboard(X, Y))
+
+    def _chessboard(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """The plain chessboard's codes (no markers) at points in padded square units."""
+        index = np.floor(Y).astype(np.int64) * self._square_stride
+        index += np.floor(X).astype(np.int64)
+        return self._plain_squares.take(index, mode="wrap")
+
     def marker_pixel_codes(
         self, X: np.ndarray, Y: np.ndarray, ex: np.ndarray, ey: np.ndarray, square_code: np.ndarray
     ) -> np.ndarray:
@@ -273,8 +389,12 @@ class FloorShader:
         """
         index = (-square_code).astype(np.int64) - 1
         c, s, half, modules = self._marker_frame(index)
-        u = X - np.floor(X) - np.float32(0.5)
-        v = Y - np.floor(Y) - np.float32(0.5)
+        if self._placed:
+            u = X - self._centres[:, 0].take(index)
+            v = Y - self._centres[:, 1].take(index)
+        else:
+            u = X - np.floor(X) - np.float32(0.5)
+            v = Y - np.floor(Y) - np.float32(0.5)
         column, row = u * s - v * c + half, half - u * c - v * s
         reach_column = ex * np.abs(s) + ey * np.abs(c)
         reach_row = ex * np.abs(c) + ey * np.abs(s)
@@ -282,7 +402,8 @@ class FloorShader:
         single = (first_column == np.floor(column + reach_column)) & (
             first_row == np.floor(row + reach_row)
         )
-        out = self._module_lookup(first_column, first_row, index, modules)
+        under = self._chessboard(X, Y) if self._placed else None
+        out = self._module_lookup(first_column, first_row, index, modules, under)
         out[~single] = -1.0
         return out
 

@@ -5,6 +5,14 @@ robot pose T_world_robot at that time; the camera sits on the robot through the
 mount, jittered per frame by vibration (camera only: the laser is rigid on the
 body).  ``render(k)`` is a pure function of (config, seed, k): frames can be
 rendered in any order and from several threads at once.
+
+Everything is rendered in map units (W, the floor map's metres).  A print
+``print_scale_error`` too large is, seen in map units, a camera that much closer
+to the floor: the mount's position (and the laser's widths, the mat's heights)
+are divided by 1 + error, which gives exactly the image of the larger print (a
+scene scaled about any point projects to the same image), so the truth stays
+the pose in map coordinates, which is what a localizer on that print measures.
+rig.yaml keeps the physical mount.
 """
 
 from __future__ import annotations
@@ -21,13 +29,24 @@ from groundgazer.floor import FloorMap, default_floor
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Crosshair, Mount, Rig, topdown_from_mount
 from groundgazer.sim import effects
+from groundgazer.sim.debris import draw_debris, scatter_debris
 from groundgazer.sim.laser import LaserSpec
+from groundgazer.sim.layout import hand_printed, layout_floor, printed_corners_m
+from groundgazer.sim.lighting import CoarseRays, Lamps, RobotShadow
+from groundgazer.sim.mat import MatShape, MatSurface, PaddedHeights
 from groundgazer.sim.occlusion import floor_objects_along, intruder_coverage, intruders_for
 from groundgazer.sim.presets import SimConfig, SimConfigError, resolved_camera
+from groundgazer.sim.printing import PrintErrors
 from groundgazer.sim.rays import ExposureSamples
 from groundgazer.sim.render import FloorRender, FloorRenderer, FloorView
-from groundgazer.sim.shading import FloorShader, SurfaceCodes
-from groundgazer.sim.trajectory import DriveLimits, make_trajectory
+from groundgazer.sim.shading import PAD_SQUARES, FloorShader, MarkerPrint, SurfaceCodes
+from groundgazer.sim.trajectory import (
+    DriveLimits,
+    Loop,
+    make_trajectory,
+    make_waypoint_trajectory,
+)
+from groundgazer.sim.waypoints import feature_waypoints
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +65,7 @@ class FrameTruth:
     crosshair_px: np.ndarray
     T_world_camera: np.ndarray
     camera: CameraModel
+    mat: MatSurface | None = None  # None: the floor is the plane z = 0
 
     def __post_init__(self) -> None:
         crosshair = np.asarray(self.crosshair_px, dtype=np.float64)
@@ -61,12 +81,16 @@ class FrameTruth:
         return iter((self.pose, self.crosshair_px, self.T_world_camera, self.camera))
 
     def project_world(self, points_world_m: np.ndarray) -> np.ndarray:
-        """World points ``(N, 3)`` (or floor points ``(N, 2)``, z = 0) -> raw pixels ``(N, 2)`` in this frame."""
+        """World points ``(N, 3)`` (or floor points ``(N, 2)``, on the mat: z = its height, 0 when
+        flat) -> raw pixels ``(N, 2)`` in this frame."""
         points = np.asarray(points_world_m, dtype=np.float64)
         if points.ndim == 1:
             points = points[None]
         if points.shape[1] == 2:
-            points = np.hstack([points, np.zeros((len(points), 1))])
+            if self.mat is not None:
+                points = self.mat.floor_points(points)
+            else:
+                points = np.hstack([points, np.zeros((len(points), 1))])
         R, c = self.T_world_camera[:3, :3], self.T_world_camera[:3, 3]
         return self.camera.project((points - c) @ R)
 
@@ -86,16 +110,32 @@ class Simulator:
         self.cfg = cfg
         self.seed = int(seed)
         self.frames = int(frames)
-        self.floor: FloorMap = cfg.floor if cfg.floor is not None else default_floor()
+        self.floor: FloorMap
+        self.marker_prints: tuple[MarkerPrint, ...] | None
+        self.floor, self.marker_prints = self._laid_floor()
         self.camera: CameraModel = resolved_camera(cfg)
         self.mount: Mount = cfg.mount
         self.fps = float(cfg.fps)
+        # Map units per physical metre: a print (1 + e) too large brings the camera closer.
+        self._map_per_m = 1.0 / (1.0 + cfg.print_scale_error)
         limits = DriveLimits(
             cfg.speed_max_mps, cfg.speed_min_mps, cfg.turn_rate_max_dps, cfg.accel_max_mps2
         )
-        self.trajectory = make_trajectory(
+        self.trajectory: Loop = make_trajectory(
             self.floor, limits, margin_m=cfg.edge_margin_m, seed=self.seed
         )
+        if cfg.drive == "features":
+            waypoints = feature_waypoints(
+                self.floor,
+                self.trajectory,
+                sheet_centres_m=self.marker_sheet_centres_m(),
+                spacing_m=cfg.feature_spacing_m,
+                seed=self.seed,
+            )
+            self.trajectory = make_waypoint_trajectory(
+                waypoints, limits, frame_period_s=1.0 / self.fps, seed=self.seed
+            )
+        self.mat = self._mat()
         self.objects = floor_objects_along(
             self.trajectory,
             per_m=cfg.floor_objects_per_m,
@@ -112,7 +152,10 @@ class Simulator:
         )
         surface = SurfaceCodes(cfg.supersampling**2)
         self._samples = ExposureSamples.stratified(cfg.supersampling, cfg.exposure_s)
-        self._renderer = FloorRenderer(self.camera, FloorShader(self.floor, surface), self._samples)
+        shader = FloorShader(
+            self.floor, surface, prints=self.marker_prints, printing=self._print_errors()
+        )
+        self._renderer = FloorRenderer(self.camera, shader, self._samples)
         self._colour_table = surface.colour_table(
             {
                 "blue": cfg.blue_bgr,
@@ -123,16 +166,102 @@ class Simulator:
             }
         )
         self._laser_colours = effects.laser_colours(cfg)
-        self._laser = (
-            LaserSpec(
-                cfg.laser_sigma_white_m, cfg.laser_sigma_blue_m, cfg.laser_arm_m, cfg.laser_fade_m
+        self._laser = self._laser_spec() if cfg.laser else None
+        self.lamps = (
+            Lamps.over(
+                self.floor,
+                spacing_m=cfg.lamp_spacing_m,
+                height_m=cfg.lamp_height_m,
+                peak_dn=cfg.glare_peak_dn,
+                lobe_deg=cfg.glare_lobe_deg,
+                seed=self.seed,
             )
-            if cfg.laser
+            if cfg.glare_peak_dn > 0
             else None
         )
+        self.shadow = (
+            RobotShadow(cfg.shadow_box_robot_m, cfg.shadow_depth, cfg.shadow_penumbra_m)
+            if cfg.shadow_depth > 0
+            else None
+        )
+        self.debris = scatter_debris(self.floor, per_m2=cfg.dust_per_m2, seed=self.seed)
         self._vignetting: np.ndarray | None = None
+        self._coarse_rays: CoarseRays | None = None
+        self._padded_heights: PaddedHeights | None = None
         self._lock = threading.Lock()
         self.rig = self._true_rig()
+
+    # --------------------------------------------------------------- the floor as laid
+    def _laid_floor(self) -> tuple[FloorMap, tuple[MarkerPrint, ...] | None]:
+        """The floor map (layout, printed sizes) and where its markers really lie (None: on the map)."""
+        cfg = self.cfg
+        floor = cfg.floor if cfg.floor is not None else default_floor()
+        if cfg.marker_layout is not None:
+            floor = layout_floor(floor, cfg.marker_layout, size=cfg.marker_layout_size)
+        if cfg.marker_size_range is None and cfg.marker_turn_deg <= 0 and cfg.marker_offset <= 0:
+            return floor, None
+        return hand_printed(
+            floor,
+            size_range=cfg.marker_size_range,
+            turn_deg=cfg.marker_turn_deg,
+            offset=cfg.marker_offset,
+            seed=self.seed,
+        )
+
+    def marker_corners_m(self, index: int) -> np.ndarray:
+        """Where marker ``index``'s printed sheet really lies: its corners in W (4, 2), top-left first."""
+        marker = self.floor.markers[index]
+        placed = self.marker_prints[index] if self.marker_prints is not None else MarkerPrint()
+        return printed_corners_m(self.floor, marker, placed)
+
+    def marker_sheet_centres_m(self) -> np.ndarray:
+        """The centres of the printed sheets in W, (M, 2)."""
+        return np.array(
+            [self.marker_corners_m(k).mean(axis=0) for k in range(len(self.floor.markers))]
+        ).reshape(-1, 2)
+
+    def _mat(self) -> MatSurface | None:
+        cfg = self.cfg
+        if cfg.mat_wave_amplitude_m <= 0 and cfg.mat_fold_height_m <= 0:
+            return None
+        shape = MatShape.random(
+            self.floor,
+            amplitude_m=cfg.mat_wave_amplitude_m * self._map_per_m,
+            wavelength_m=cfg.mat_wavelength_m,
+            fold_height_m=cfg.mat_fold_height_m * self._map_per_m,
+            fold_sigma_m=cfg.mat_fold_width_m,
+            seed=self.seed,
+        )
+        return MatSurface(shape, self.floor)
+
+    def _print_errors(self) -> PrintErrors | None:
+        cfg = self.cfg
+        if cfg.print_bleed_m <= 0 and cfg.print_edge_error_m <= 0 and cfg.print_edge_rag_m <= 0:
+            return None
+        return PrintErrors.random(
+            self.floor,
+            bleed_m=cfg.print_bleed_m,
+            edge_error_m=cfg.print_edge_error_m,
+            rag_m=cfg.print_edge_rag_m,
+            rag_length_m=cfg.print_edge_rag_length_m,
+            pad=PAD_SQUARES,
+            seed=self.seed,
+        )
+
+    def _laser_spec(self) -> LaserSpec:
+        cfg = self.cfg
+        scale = self._map_per_m  # widths and lengths in map units; curvature the other way
+        curvature = cfg.laser_curvature_per_m
+        return LaserSpec(
+            cfg.laser_sigma_white_m * scale,
+            cfg.laser_sigma_blue_m * scale,
+            cfg.laser_arm_m * scale,
+            cfg.laser_fade_m * scale,
+            arm_deg=(float(cfg.laser_arm_deg[0]), float(cfg.laser_arm_deg[1])),
+            curvature_per_m=(curvature[0] / scale, curvature[1] / scale),
+            gain=(float(cfg.laser_arm_gain[0]), float(cfg.laser_arm_gain[1])),
+            gradient=(float(cfg.laser_gain_gradient[0]), float(cfg.laser_gain_gradient[1])),
+        )
 
     # --------------------------------------------------------------- truth
     def __len__(self) -> int:
@@ -166,10 +295,17 @@ class Simulator:
             pose.frame
         )
         R, c = T_world_camera[:3, :3], T_world_camera[:3, 3]
+        # The crosshair centre: the vertical laser planes meet the mat above the robot origin.
         origin = np.array([[pose.x_m, pose.y_m, 0.0]])
+        if self.mat is not None:
+            origin = self.mat.floor_points(origin[:, :2])
         crosshair = self.camera.project((origin - c) @ R)[0]
         return FrameTruth(
-            pose=pose, crosshair_px=crosshair, T_world_camera=T_world_camera, camera=self.camera
+            pose=pose,
+            crosshair_px=crosshair,
+            T_world_camera=T_world_camera,
+            camera=self.camera,
+            mat=self.mat,
         )
 
     def _T_robot_camera(self, k: int) -> np.ndarray:
@@ -181,6 +317,7 @@ class Simulator:
             and cfg.vibration_roll_deg <= 0
             and cfg.vibration_height_m <= 0
         ):
+            T[:3, 3] *= self._map_per_m
             return T
         rng = np.random.default_rng([self.seed, int(k), 0x51B])
         pitch, roll, dz = np.clip(rng.standard_normal(3), -2.5, 2.5) * [
@@ -191,6 +328,8 @@ class Simulator:
         T = T.copy()
         T[:3, :3] = _rot_x(roll) @ _rot_y(pitch) @ T[:3, :3]
         T[2, 3] += dz
+        if self._map_per_m != 1.0:
+            T[:3, 3] *= self._map_per_m
         return T
 
     def _true_rig(self) -> Rig:
@@ -213,11 +352,19 @@ class Simulator:
             expected_px=(float(expected[0]), float(expected[1])),
             search_radius_px=self.cfg.crosshair_search_radius_px,
         )
+        extra = {}
+        if tuple(self.cfg.laser_arm_deg) != (0.0, 90.0) and self.cfg.laser:
+            # What ``calibrate topdown`` measures on this rig: the arms' directions in R.
+            extra["laser"] = {
+                "x_arm_deg": float(self.cfg.laser_arm_deg[0]),
+                "y_arm_deg": float(self.cfg.laser_arm_deg[1]),
+            }
         return Rig(
             camera=self.camera,
             topdown=topdown_from_mount(self.mount),
             crosshair=crosshair,
             mount=self.mount,
+            extra=extra,
             source="simulator",
         )
 
@@ -232,16 +379,25 @@ class Simulator:
             objects=self.objects,
             jitter_offset=float(rng.uniform()),
         )
-        image = self._light_at_the_sensor(floor, truth.pose.t, rng)
+        image = self._light_at_the_sensor(floor, truth, rng)
         return self._camera_pipeline(image, rng)
 
     def _light_at_the_sensor(
-        self, floor: FloorRender, t: float, rng: np.random.Generator
+        self, floor: FloorRender, truth: FrameTruth, rng: np.random.Generator
     ) -> np.ndarray:
-        """Surface colours under the room light, plus laser and intruders, through the lens: float BGR."""
+        """Surface colours (and dust) under the room light and the robot's shadow, plus glare,
+        laser and intruders, through the lens: float BGR."""
         cfg = self.cfg
         size = self.camera.size
+        t = truth.pose.t
         image = self._colour_table.take(floor.code_sums.astype(np.int64), axis=0)  # (H, W, 3)
+        if self.debris:
+            draw_debris(
+                image,
+                self.debris,
+                truth.project_world,
+                near_m=np.array([truth.pose.x_m, truth.pose.y_m]),
+            )
         light = effects.illumination_field(
             size, amplitude=cfg.light_unevenness, drift_hz=cfg.light_drift_hz, t=t, seed=self.seed
         )
@@ -251,8 +407,16 @@ class Simulator:
             gain = light * vignetting
         else:
             gain = light if light is not None else vignetting
+        shade = self._shadow(truth)
+        if shade is not None:
+            gain = shade if gain is None else gain * shade
         if gain is not None:
             image *= gain[..., None]
+        glare = self._glare(truth)
+        if glare is not None:
+            if vignetting is not None:
+                glare *= vignetting
+            image += glare[..., None]
         if floor.laser_index.size:
             speckle = effects.speckle_factors(floor.laser_index, size, cfg.speckle_contrast, rng)
             if vignetting is not None:
@@ -293,6 +457,43 @@ class Simulator:
             theta_rad=math.radians(theta_deg),
             velocity=(vx, vy, math.radians(omega_dps)),
             square_size_m=self.floor.square_size_m,
+            mat=self._mat_reader(),
+        )
+
+    def _mat_reader(self) -> PaddedHeights | None:
+        if self.mat is None:
+            return None
+        with self._lock:
+            if self._padded_heights is None:
+                self._padded_heights = self.mat.padded_reader(self.floor.square_size_m, PAD_SQUARES)
+        return self._padded_heights
+
+    def _coarse(self) -> CoarseRays:
+        with self._lock:
+            if self._coarse_rays is None:
+                self._coarse_rays = CoarseRays.of(self.camera)
+        return self._coarse_rays
+
+    def _shadow(self, truth: FrameTruth) -> np.ndarray | None:
+        if self.shadow is None:
+            return None
+        x, y, theta_deg = self.trajectory.pose(truth.pose.t)
+        return self.shadow.factor(
+            self._coarse(),
+            truth.T_world_camera[:3, :3],
+            truth.T_world_camera[:3, 3],
+            np.array([x, y]),
+            math.radians(theta_deg),
+        )
+
+    def _glare(self, truth: FrameTruth) -> np.ndarray | None:
+        if self.lamps is None:
+            return None
+        return self.lamps.glare(
+            self._coarse(),
+            truth.T_world_camera[:3, :3],
+            truth.T_world_camera[:3, 3],
+            self.mat.shape if self.mat is not None else None,
         )
 
     def _vignetting_field(self) -> np.ndarray | None:

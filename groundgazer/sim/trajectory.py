@@ -7,6 +7,11 @@ Ackermann robot): the speed varies smoothly between the configured limits,
 slows down where the curvature would exceed the turn-rate limit, and respects
 the acceleration limit.  The loop repeats, so any time has a pose, and the pose
 at time t never depends on how many frames are rendered.
+
+``WaypointTrajectory`` is the other drive: a closed C2 cubic spline through
+given waypoints (``waypoints.py`` picks them on marker sheets, beside them, on
+lattice corners and along edges), with the same speed profile, and a frame
+taken exactly at every waypoint.
 """
 
 from __future__ import annotations
@@ -38,20 +43,20 @@ class DriveLimits:
     accel_max_mps2: float
 
 
-@dataclass(frozen=True, eq=False)
-class Trajectory:
-    """A closed loop traversed at a varying speed.
+class Loop:
+    """A closed curve c(phi) traversed at a varying speed: ``time_table_s``/``phi_table`` (N,)
+    map time inside one loop to the curve parameter (monotonic, over one period of the curve)."""
 
-    ``centre_m`` (2,), ``cos_m``/``sin_m`` (K, 2) Fourier coefficients of the
-    curve; ``time_table_s``/``phi_table`` (N,) map time inside one loop to the
-    curve parameter (monotonic, phi from phi_start to phi_start +- 2 pi).
-    """
-
-    centre_m: np.ndarray
-    cos_m: np.ndarray
-    sin_m: np.ndarray
     time_table_s: np.ndarray
     phi_table: np.ndarray
+
+    def point(self, phi: float | np.ndarray) -> np.ndarray:
+        """Curve point(s) in W, metres: (2,) for a scalar phi, (N, 2) for an array."""
+        raise NotImplementedError
+
+    def tangent(self, phi: float | np.ndarray) -> np.ndarray:
+        """dc/dphi, same shapes as ``point``."""
+        raise NotImplementedError
 
     @property
     def loop_time_s(self) -> float:
@@ -61,20 +66,6 @@ class Trajectory:
         loops, t_in = divmod(t, self.loop_time_s)
         phi = float(np.interp(t_in, self.time_table_s, self.phi_table))
         return phi + loops * float(self.phi_table[-1] - self.phi_table[0])
-
-    def point(self, phi: float | np.ndarray) -> np.ndarray:
-        """Curve point(s) in W, metres: (2,) for a scalar phi, (N, 2) for an array."""
-        phi = np.asarray(phi, dtype=np.float64)
-        k = np.arange(1, len(self.cos_m) + 1)
-        angles = np.multiply.outer(phi, k)
-        return self.centre_m + np.cos(angles) @ self.cos_m + np.sin(angles) @ self.sin_m
-
-    def tangent(self, phi: float | np.ndarray) -> np.ndarray:
-        """dc/dphi, same shapes as ``point``."""
-        phi = np.asarray(phi, dtype=np.float64)
-        k = np.arange(1, len(self.cos_m) + 1)
-        angles = np.multiply.outer(phi, k)
-        return (-np.sin(angles) * k) @ self.cos_m + (np.cos(angles) * k) @ self.sin_m
 
     def pose(self, t: float) -> tuple[float, float, float]:
         """(x_m, y_m, theta_deg) of the robot origin at time t (seconds), theta wrapped to (-180, 180]."""
@@ -89,6 +80,125 @@ class Trajectory:
         x0, y0, th0 = self.pose(t - dt)
         x1, y1, th1 = self.pose(t + dt)
         return (x1 - x0) / (2 * dt), (y1 - y0) / (2 * dt), float(wrap_deg(th1 - th0)) / (2 * dt)
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory(Loop):
+    """A closed Fourier loop: ``centre_m`` (2,), ``cos_m``/``sin_m`` (K, 2) coefficients of the
+    curve; phi runs from phi_start to phi_start +- 2 pi over one loop."""
+
+    centre_m: np.ndarray
+    cos_m: np.ndarray
+    sin_m: np.ndarray
+    time_table_s: np.ndarray
+    phi_table: np.ndarray
+
+    def point(self, phi: float | np.ndarray) -> np.ndarray:
+        phi = np.asarray(phi, dtype=np.float64)
+        k = np.arange(1, len(self.cos_m) + 1)
+        angles = np.multiply.outer(phi, k)
+        return self.centre_m + np.cos(angles) @ self.cos_m + np.sin(angles) @ self.sin_m
+
+    def tangent(self, phi: float | np.ndarray) -> np.ndarray:
+        phi = np.asarray(phi, dtype=np.float64)
+        k = np.arange(1, len(self.cos_m) + 1)
+        angles = np.multiply.outer(phi, k)
+        return (-np.sin(angles) * k) @ self.cos_m + (np.cos(angles) * k) @ self.sin_m
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointTrajectory(Loop):
+    """A closed C2 cubic spline through ``waypoints_m`` (N, 2), parametrised by chord length.
+
+    ``knots`` (N + 1,): phi at each waypoint (0 ... loop length); ``second`` (N, 2): the
+    spline's second derivatives there.  The robot is at waypoint k exactly at a frame
+    time (``make_waypoint_trajectory``).
+    """
+
+    waypoints_m: np.ndarray
+    knots: np.ndarray
+    second: np.ndarray
+    time_table_s: np.ndarray
+    phi_table: np.ndarray
+
+    def _segment(self, phi: float | np.ndarray):
+        phi = np.asarray(phi, dtype=np.float64)
+        period = self.knots[-1]
+        t = np.mod(phi, period)
+        k = np.clip(np.searchsorted(self.knots, t, side="right") - 1, 0, len(self.waypoints_m) - 1)
+        h = (self.knots[k + 1] - self.knots[k])[..., None]
+        a = (self.knots[k + 1] - t)[..., None]
+        b = (t - self.knots[k])[..., None]
+        n = len(self.waypoints_m)
+        p0, p1 = self.waypoints_m[k], self.waypoints_m[(k + 1) % n]
+        m0, m1 = self.second[k], self.second[(k + 1) % n]
+        return h, a, b, p0 / h - m0 * h / 6, p1 / h - m1 * h / 6, m0, m1
+
+    def point(self, phi: float | np.ndarray) -> np.ndarray:
+        h, a, b, c0, c1, m0, m1 = self._segment(phi)
+        return m0 * a**3 / (6 * h) + m1 * b**3 / (6 * h) + c0 * a + c1 * b
+
+    def tangent(self, phi: float | np.ndarray) -> np.ndarray:
+        h, a, b, c0, c1, m0, m1 = self._segment(phi)
+        return -m0 * a**2 / (2 * h) + m1 * b**2 / (2 * h) - c0 + c1
+
+
+def make_waypoint_trajectory(
+    waypoints_m: np.ndarray, limits: DriveLimits, *, frame_period_s: float, seed: int
+) -> WaypointTrajectory:
+    """A closed spline drive through ``waypoints_m`` (N >= 3, (N, 2) m, in driving order).
+
+    Speed as for the loop (``_time_along``: the limits, a smooth random wish), then each
+    stretch between two waypoints is slowed to a whole number of frame periods, so that
+    a frame is taken exactly at every waypoint (a lattice corner, an edge, a marker).
+    """
+    points = np.asarray(waypoints_m, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2 or len(points) < 3:
+        raise ValueError(f"waypoints_m: expected (N >= 3, 2), got {points.shape}")
+    rng = np.random.default_rng([int(seed), 0x3A79])
+    chords = np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1)
+    if np.any(chords < 1e-6):
+        raise ValueError("waypoints_m: two consecutive waypoints coincide")
+    knots = np.concatenate([[0.0], np.cumsum(chords)])
+    second = _periodic_spline_second_derivatives(points, chords)
+    unit = np.array([0.0, 1.0])
+    curve = WaypointTrajectory(points, knots, second, unit, unit)
+    # A table with every knot on it: about 0.3 mm of path per entry.
+    per_segment = np.maximum(8, np.ceil(chords / 0.0003).astype(int))
+    pieces = [
+        np.linspace(knots[k], knots[k + 1], n, endpoint=False) for k, n in enumerate(per_segment)
+    ]
+    phi_table = np.concatenate([*pieces, [knots[-1]]])
+    starts = np.concatenate([[0], np.cumsum(per_segment)])  # table index of each knot
+    time = _time_along(curve, phi_table, limits, rng)
+    frames = np.ceil(np.diff(time[starts]) / frame_period_s - 1e-9).astype(np.int64)
+    frames = np.maximum(frames, 1)
+    knot_frames = np.concatenate([[0], np.cumsum(frames)])
+    fps = 1.0 / frame_period_s
+    quantised = np.empty_like(time)
+    for k in range(len(points)):
+        a, b = starts[k], starts[k + 1]
+        begin, end = knot_frames[k] / fps, knot_frames[k + 1] / fps
+        quantised[a:b] = begin + (time[a:b] - time[a]) * (end - begin) / (time[b] - time[a])
+    quantised[-1] = knot_frames[-1] / fps
+    return WaypointTrajectory(points, knots, second, quantised, phi_table)
+
+
+def _periodic_spline_second_derivatives(points: np.ndarray, chords: np.ndarray) -> np.ndarray:
+    """Second derivatives (N, 2) of the closed C2 cubic spline through ``points`` with knot steps
+    ``chords`` (h_k = t_{k+1} - t_k): the cyclic tridiagonal system, solved densely."""
+    n = len(points)
+    A = np.zeros((n, n))
+    rhs = np.zeros((n, 2))
+    for k in range(n):
+        before, after = chords[k - 1], chords[k]
+        A[k, (k - 1) % n] += before
+        A[k, k] += 2 * (before + after)
+        A[k, (k + 1) % n] += after
+        rhs[k] = 6 * (
+            (points[(k + 1) % n] - points[k]) / after - (points[k] - points[k - 1]) / before
+        )
+    return np.linalg.solve(A, rhs)
 
 
 def make_trajectory(
@@ -188,7 +298,7 @@ def _min_turn_radius_m(curve: Trajectory, phi: np.ndarray) -> float:
 
 
 def _time_along(
-    curve: Trajectory, phi_table: np.ndarray, limits: DriveLimits, rng: np.random.Generator
+    curve: Loop, phi_table: np.ndarray, limits: DriveLimits, rng: np.random.Generator
 ) -> np.ndarray:
     """Time (s) at each table entry under the speed, turn-rate and acceleration limits."""
     points = curve.point(phi_table)

@@ -23,16 +23,16 @@ def small(name: str, **changes) -> SimConfig:
 
 # ------------------------------------------------------------------ presets
 def test_presets_by_name_and_unknown_names() -> None:
-    assert PRESET_NAMES == ("clean", "paper", "hard")
+    assert PRESET_NAMES == ("clean", "paper", "hard", "real", "real-layout")
     for name in PRESET_NAMES:
         assert preset(name).name == name
-    with pytest.raises(SimConfigError, match="clean, paper, hard") as info:
+    with pytest.raises(SimConfigError, match="clean, paper, hard, real, real-layout") as info:
         preset("foggy")
     assert isinstance(info.value, GroundGazerError)
 
 
 def test_presets_differ_as_claimed() -> None:
-    clean, paper, hard = (preset(n) for n in PRESET_NAMES)
+    clean, paper, hard = (preset(n) for n in ("clean", "paper", "hard"))
     assert clean.supersampling == 4 and clean.exposure_s == 0 and clean.jpeg_quality is None
     assert clean.read_noise_dn == clean.shot_noise_dn == clean.vibration_pitch_deg == 0
     assert clean.floor_objects_per_m == clean.intruders_per_s == 0
