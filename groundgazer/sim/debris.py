@@ -101,10 +101,13 @@ def draw_debris(
     ``project``: floor points (K, 2) in W -> raw pixels (K, 2) of this frame (NaN if unseen).
     """
     height, width = image.shape[:2]
-    for particle in particles:
-        if np.hypot(*(particle.outline_m[0] - near_m)) > radius_m:
-            continue
-        pixels = project(particle.outline_m)
+    nearby = [p for p in particles if np.hypot(*(p.outline_m[0] - near_m)) <= radius_m]
+    if not nearby:
+        return
+    # One projection for all outlines, then split back per particle.
+    counts = np.cumsum([len(p.outline_m) for p in nearby])[:-1]
+    projected = np.split(project(np.concatenate([p.outline_m for p in nearby])), counts)
+    for particle, pixels in zip(nearby, projected, strict=True):
         if not np.all(np.isfinite(pixels)):
             continue
         lo = np.floor(pixels.min(axis=0)).astype(int) - 2

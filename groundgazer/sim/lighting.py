@@ -1,8 +1,9 @@
 """Room light that is not even: ceiling-lamp glare on a glossy mat, and the robot's own shadow.
 
-Both are smooth, so they are computed on a coarse grid of viewing rays (every
-``COARSE``-th pixel, the exact rays of those pixel positions) and resized to the
-frame; neither moves any feature, so neither touches the truth.
+Both are smooth, so they are computed on a coarse grid of viewing rays (240
+columns: every 8th pixel of a 1920-wide frame, the exact rays of those pixel
+positions) and resized to the frame; neither moves any feature, so neither
+touches the truth.
 
 Glare (``Lamps``): lamps hang at fixed places in the room (a grid of
 ``lamp_spacing_m`` over the floor, randomly shifted, at ``lamp_height_m``).  A
@@ -33,26 +34,28 @@ from groundgazer.camera import CameraModel
 from groundgazer.floor import FloorMap
 from groundgazer.sim.mat import MatShape
 
-COARSE = 4
+COARSE_COLUMNS = 240
 
 
 @dataclass(frozen=True, eq=False)
 class CoarseRays:
-    """Unit viewing rays in C (3, h, w) at pixels (COARSE k + (COARSE - 1) / 2), and the frame size."""
+    """Unit viewing rays in C (3, h, w) at pixels (step k + (step - 1) / 2), and the frame size."""
 
     rays: np.ndarray
     size: tuple[int, int]
+    step: int
 
     @classmethod
     def of(cls, camera: CameraModel) -> CoarseRays:
         width, height = camera.size
-        w, h = math.ceil(width / COARSE), math.ceil(height / COARSE)
-        u = COARSE * np.arange(w) + (COARSE - 1) / 2
-        v = COARSE * np.arange(h) + (COARSE - 1) / 2
+        step = max(1, width // COARSE_COLUMNS)
+        w, h = math.ceil(width / step), math.ceil(height / step)
+        u = step * np.arange(w) + (step - 1) / 2
+        v = step * np.arange(h) + (step - 1) / 2
         uu, vv = np.meshgrid(u, v)
         rays = camera.pixel_rays(np.stack([uu.ravel(), vv.ravel()], axis=1)).T.reshape(3, h, w)
         rays = np.where(np.isfinite(rays), rays, 0.0)
-        return cls(rays=rays, size=(width, height))
+        return cls(rays=rays, size=(width, height), step=step)
 
     def floor_points(
         self, R_world_camera: np.ndarray, camera_m: np.ndarray
@@ -68,10 +71,12 @@ class CoarseRays:
         """A coarse field (h, w) at the frame's size, float32 (H, W)."""
         width, height = self.size
         w, h = coarse.shape[1], coarse.shape[0]
-        # Coarse sample k sits at pixel COARSE k + (COARSE - 1) / 2: a plain resize of the padded
-        # grid puts it there.
+        # Coarse sample k sits at pixel step k + (step - 1) / 2: a plain resize of the padded grid
+        # puts it there.
         field = cv2.resize(
-            coarse.astype(np.float32), (w * COARSE, h * COARSE), interpolation=cv2.INTER_LINEAR
+            coarse.astype(np.float32),
+            (w * self.step, h * self.step),
+            interpolation=cv2.INTER_LINEAR,
         )
         return np.ascontiguousarray(field[:height, :width])
 

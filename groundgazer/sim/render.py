@@ -44,8 +44,8 @@ from groundgazer.sim.shading import (
     apply_objects,
 )
 
-_TILE_ROWS = 32
-PRINT_DETAIL_M = 0.006  # pixels spanning more floor than this show the print's nominal edges
+_TILE_ROWS = 128  # rows per tile: numpy call overhead vs. cache (32: 20 % slower, 256: no faster)
+PRINT_DETAIL_M = 0.006
 _W_MIN = 1.0 / 200.0  # rays meeting the floor farther than 200 camera heights count as misses
 
 
@@ -270,8 +270,7 @@ class FloorRenderer:
         """Write the tile's code sums into ``out``; returns (local flat index, light) of lit pixels, or None."""
         n = self.samples.count
         ex, ey = self._sample_reach(pixels)
-        printable = self._printable(ex, ey, view.square_size_m)
-        code, single = self._one_surface(pixels, ex, ey, printable)
+        code, single = self._one_surface(pixels, ex, ey)
         object_masks, lit_mask = self._special(pixels, view, laser, objects, ex, ey)
         for mask in [m for _, m in object_masks] + [lit_mask]:
             if mask is not None:
@@ -284,8 +283,8 @@ class FloorRenderer:
             return None
         lit = np.flatnonzero(lit_mask.take(mixed)) if lit_mask is not None else None
         placed = [(item, np.flatnonzero(mask.take(mixed))) for item, mask in object_masks]
-        fine = printable.take(mixed) if printable is not None else None
-        sums, light = self._shade_samples(pixels.take(mixed), view, laser, placed, lit, fine)
+        near_print = self._near_print_edges(pixels, ex, ey, mixed)
+        sums, light = self._shade_samples(pixels.take(mixed), view, laser, placed, lit, near_print)
         out[mixed] = sums
         if light is None:
             return None
@@ -304,35 +303,40 @@ class FloorRenderer:
         ey += np.float32(1e-5)
         return ex, ey
 
-    def _printable(self, ex: np.ndarray, ey: np.ndarray, square_size_m: float) -> np.ndarray | None:
-        """Pixels fine enough to show the print's edge errors (None: the print has none).
-
-        A pixel whose samples span more than ``PRINT_DETAIL_M`` of floor would change by
-        less than a few per cent of its area; it is shaded with the nominal edges.
-        """
-        if self.shader.printing is None:
+    def _near_print_edges(
+        self, pixels: _Pixels, ex: np.ndarray, ey: np.ndarray, mixed: np.ndarray
+    ) -> np.ndarray | None:
+        """Which of the ``mixed`` pixels have samples within the print's margin of a grid line
+        (indices into ``mixed``); None without print errors.  Only their samples can change."""
+        margin = self.shader.print_margin
+        if margin <= 0:
             return None
-        limit = np.float32(0.5 * PRINT_DETAIL_M / square_size_m)
-        return (ex < limit) & (ey < limit)
+        X, Y = pixels.X.take(mixed), pixels.Y.take(mixed)
+        reach_x = ex.take(mixed) + np.float32(margin)
+        reach_y = ey.take(mixed) + np.float32(margin)
+        crossing = (np.floor(X - reach_x) != np.floor(X + reach_x)) | (
+            np.floor(Y - reach_y) != np.floor(Y + reach_y)
+        )
+        return np.flatnonzero(crossing)
 
     def _one_surface(
-        self, pixels: _Pixels, ex: np.ndarray, ey: np.ndarray, printable: np.ndarray | None = None
+        self, pixels: _Pixels, ex: np.ndarray, ey: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """(code, single): the surface code of pixels whose samples all see one surface, and which those are.
 
         One plain square, one plain cell of a marker's square, one marker module, or only
-        the background beyond the floor's edge: one lookup instead of one per sample.
-        ``printable`` pixels also count as near an edge within the print's margin of it.
+        the background beyond the floor's edge: one lookup instead of one per sample.  With
+        print errors, a pixel within their margin of a square's edge is not one surface.
         """
         C = np.float32(CELLS_PER_SQUARE)
-        if printable is None:
-            square_x, square_y = np.floor(pixels.X - ex), np.floor(pixels.Y - ey)
-            single = (square_x == np.floor(pixels.X + ex)) & (square_y == np.floor(pixels.Y + ey))
-        else:
-            margin = np.where(printable, np.float32(self.shader.print_margin), np.float32(0.0))
-            px, py = ex + margin, ey + margin
-            square_x, square_y = np.floor(pixels.X - px), np.floor(pixels.Y - py)
-            single = (square_x == np.floor(pixels.X + px)) & (square_y == np.floor(pixels.Y + py))
+        margin = self.shader.print_margin
+        reach_x, reach_y = (
+            (ex, ey) if margin <= 0 else (ex + np.float32(margin), ey + np.float32(margin))
+        )
+        square_x, square_y = np.floor(pixels.X - reach_x), np.floor(pixels.Y - reach_y)
+        single = (square_x == np.floor(pixels.X + reach_x)) & (
+            square_y == np.floor(pixels.Y + reach_y)
+        )
         code = self.shader.square_codes(square_x.astype(np.int64), square_y.astype(np.int64))
         in_marker_square = np.flatnonzero(single & (code < 0))
         if in_marker_square.size:
@@ -420,10 +424,10 @@ class FloorRenderer:
         laser: LaserSpec | None,
         placed: list[tuple[FloorObject, np.ndarray]],
         lit: np.ndarray | None,
-        printable: np.ndarray | None = None,
+        near_print: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Sample by sample: code sums of the pixels ``px``, and the laser light of those at ``lit``;
-        the print's edge errors on the ``printable`` ones."""
+        the print's edge errors at the pixels ``near_print`` (None: everywhere)."""
         n = self.samples.count
         object_code = float(self.surface.object)
         sums = np.zeros(px.X.size, dtype=np.float32)
@@ -451,7 +455,7 @@ class FloorRenderer:
                 if vel is not None and tau != 0.0:
                     cv2.scaleAdd(vel, tau, coord, dst=coord)
                 coord += base
-            code = self.shader.codes(xs, ys, printable)
+            code = self.shader.codes(xs, ys, near_print)
             apply_objects(
                 code, xs, ys, placed, square_size_m=view.square_size_m, object_code=object_code
             )

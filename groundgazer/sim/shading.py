@@ -165,7 +165,8 @@ class FloorShader:
         cells = np.repeat(np.repeat(squares, C, axis=0), C, axis=1)
         if prints is not None and len(prints) != len(floor.markers):
             raise ValueError(f"prints: expected {len(floor.markers)}, got {len(prints)}")
-        self._placed = prints is not None
+        self._placed: np.ndarray | None = None  # per placed sheet: c, s, half, modules, centre x, y
+        placed_sheets = prints is not None
         squares_flagged = squares.copy()
         atlas, offsets, modules_n, inv_size, ups, under, centres = [], [], [], [], [], [], []
         start = 0
@@ -200,7 +201,17 @@ class FloorShader:
         # The same table at one entry per square: marker squares hold -(index + 1) as a whole.
         self._squares = np.ascontiguousarray(squares_flagged.reshape(-1))
         self._plain_squares = np.ascontiguousarray(squares.reshape(-1))
-        self._centres = np.asarray(centres, dtype=np.float32).reshape(-1, 2)
+        if placed_sheets:
+            per_module = np.asarray(modules_n, dtype=np.float64) * np.asarray(inv_size)
+            self._placed = np.column_stack(
+                [
+                    np.cos(ups) * per_module,
+                    np.sin(ups) * per_module,
+                    0.5 * np.asarray(modules_n, dtype=np.float64),
+                    np.asarray(modules_n, dtype=np.float64),
+                    np.asarray(centres).reshape(-1, 2),
+                ]
+            ).astype(np.float32)
         self._square_stride = cols + 2 * P
         # Flat cell indices stay exact in float32 below 2**24 (floors up to ~800 squares a side).
         self._float_index = cells.size < 2**24
@@ -216,7 +227,7 @@ class FloorShader:
             self._under = np.asarray(under, dtype=np.float32)
             # The usual floor: every marker alike (same size, turn, grid, background) -> scalars, no gathers.
             columns = (self._cos_up, self._sin_up, self._inv_size, self._modules, self._under)
-            if not self._placed and all(np.all(a == a[0]) for a in columns):
+            if not placed_sheets and all(np.all(a == a[0]) for a in columns):
                 self._uniform = _AlikeMarkers(
                     cos_up=float(self._cos_up[0]),
                     sin_up=float(self._sin_up[0]),
@@ -281,11 +292,11 @@ class FloorShader:
         return self._squares.take(index, mode="wrap")
 
     def codes(
-        self, xs: np.ndarray, ys: np.ndarray, printable: np.ndarray | None = None
+        self, xs: np.ndarray, ys: np.ndarray, near_print: np.ndarray | None = None
     ) -> np.ndarray:
         """Surface codes (float32) of points in padded square units (positive, inside the table).
 
-        ``printable`` (bool, same shape): the points that show the print's edge errors (all if None).
+        ``near_print``: indices of the only points the print's edge errors can reach (None: any).
         """
         C = np.float32(CELLS_PER_SQUARE)
         if self._float_index:
@@ -297,13 +308,18 @@ class FloorShader:
         else:
             code = self.cell_codes((xs * C).astype(np.int64), (ys * C).astype(np.int64))
         if self.printing is not None:
-            self.printing.apply(code, xs, ys, self.surface, printable)
+            if near_print is None:
+                self.printing.apply(code, xs, ys, self.surface)
+            elif near_print.size:
+                some = code.take(near_print)
+                self.printing.apply(some, xs.take(near_print), ys.take(near_print), self.surface)
+                code[near_print] = some
         if self.has_markers:
             on_marker = np.flatnonzero(code < 0)
             if on_marker.size:
                 x, y = xs.take(on_marker), ys.take(on_marker)
                 index = (-code.take(on_marker)).astype(np.int64) - 1
-                if self._placed:
+                if self._placed is not None:
                     code[on_marker] = self._placed_marker_codes(x, y, index)
                 else:
                     code[on_marker] = self._marker_codes(
@@ -364,14 +380,30 @@ class FloorShader:
         row = np.floor(half - u * c - v * s)
         return self._module_lookup(column, row, index, modules)
 
+    def _placed_frame(self, X: np.ndarray, Y: np.ndarray, index: np.ndarray):
+        """(u s - v c + half, half - u c - v s, modules) of points relative to placed sheets:
+        their module coordinates (float32, before flooring) and the sheets' module counts."""
+        if self._placed is None:
+            raise ValueError("the floor has no placed sheets")
+        frame = self._placed.take(index, axis=0)  # (N, 6): c, s, half, modules, centre x, y
+        u = X - frame[:, 4]
+        v = Y - frame[:, 5]
+        c, s, half = frame[:, 0], frame[:, 1], frame[:, 2]
+        return u * s - v * c + half, half - u * c - v * s, frame[:, 3]
+
     def _placed_marker_codes(self, X: np.ndarray, Y: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Codes of points (padded square units) in the bounding boxes of placed sheets ``index``."""
-        c, s, half, modules = self._marker_frame(index)
-        u = X - self._centres[:, 0].take(index)
-        v = Y - self._centres[:, 1].take(index)
-        column = np.floor(u * s - v * c + half)
-        row = np.floor(half - u * c - v * s)
-        return self._module_lookup(column, row, index, modules, self._chessboard(X, Y))
+        column, row, modules = self._placed_frame(X, Y, index)
+        np.floor(column, out=column)
+        np.floor(row, out=row)
+        inside = (column >= 0) & (column < modules) & (row >= 0) & (row < modules)
+        out = np.empty(X.shape, dtype=np.float32)
+        hit, miss = np.flatnonzero(inside), np.flatnonzero(~inside)
+        lookup = (row.take(hit) * modules.take(hit) + column.take(hit)).astype(np.int64)
+        lookup += self._offsets.take(index.take(hit))
+        out[hit] = self._atlas.take(lookup)
+        out[miss] = self._chessboard(X.take(miss), Y.take(miss))
+        return out
 
     def _chessboard(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """The plain chessboard's codes (no markers) at points in padded square units."""
@@ -388,21 +420,22 @@ class FloorShader:
         of their sample clouds, ``square_code``: -(marker index + 1) of the square they lie in.
         """
         index = (-square_code).astype(np.int64) - 1
-        c, s, half, modules = self._marker_frame(index)
-        if self._placed:
-            u = X - self._centres[:, 0].take(index)
-            v = Y - self._centres[:, 1].take(index)
+        if self._placed is not None:
+            column, row, _ = self._placed_frame(X, Y, index)
+            frame = self._placed.take(index, axis=0)
+            c, s, modules = frame[:, 0], frame[:, 1], frame[:, 3]
         else:
+            c, s, half, modules = self._marker_frame(index)
             u = X - np.floor(X) - np.float32(0.5)
             v = Y - np.floor(Y) - np.float32(0.5)
-        column, row = u * s - v * c + half, half - u * c - v * s
+            column, row = u * s - v * c + half, half - u * c - v * s
         reach_column = ex * np.abs(s) + ey * np.abs(c)
         reach_row = ex * np.abs(c) + ey * np.abs(s)
         first_column, first_row = np.floor(column - reach_column), np.floor(row - reach_row)
         single = (first_column == np.floor(column + reach_column)) & (
             first_row == np.floor(row + reach_row)
         )
-        under = self._chessboard(X, Y) if self._placed else None
+        under = self._chessboard(X, Y) if self._placed is not None else None
         out = self._module_lookup(first_column, first_row, index, modules, under)
         out[~single] = -1.0
         return out
