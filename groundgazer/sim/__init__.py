@@ -7,10 +7,14 @@
     sim.rig                      # the true calibration (save_rig writes it)
 
 Modules: ``presets`` (SimConfig, preset), ``trajectory`` (the drive),
-``shading`` (floor surfaces), ``rays`` (viewing rays, sample patterns),
-``laser`` (the crosshair's light), ``render`` (ray casting with supersampling),
-``occlusion`` (objects, intruders), ``effects`` (light, lens, sensor, JPEG),
-``simulator`` (Simulator, FrameTruth), ``dataset`` (write_dataset).
+``waypoints`` (a drive through markers, corners and edges), ``layout`` (marker
+layouts, sheets taped by hand), ``shading`` (floor surfaces), ``printing`` (the
+print's edge errors), ``mat`` (a mat that is not flat), ``rays`` (viewing rays,
+sample patterns), ``laser`` (the crosshair's light and its faults), ``render``
+(ray casting with supersampling), ``occlusion`` (objects, intruders),
+``lighting`` (lamp glare, the robot's shadow), ``debris`` (dust and hairs),
+``effects`` (light, lens, sensor, JPEG), ``simulator`` (Simulator, FrameTruth),
+``dataset`` (write_dataset).  docs/simulator.md describes every fault.
 """
 
 from __future__ import annotations

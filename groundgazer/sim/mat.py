@@ -1,11 +1,12 @@
 """A mat that is not flat: a smooth height field over the floor, and viewing rays cut with it.
 
 The surface is ``z = h(x, y)`` (metres, W): three plane waves (random directions
-and phases, wavelengths in ``mat_wavelength_m``, each of amplitude A / sqrt(3),
-so the rms height is that of one wave of amplitude A, A = ``mat_wave_amplitude_m``)
+and phases, wavelengths in ``mat_wavelength_m``, each of amplitude A / 3, so the
+waves never lift the mat more than A = ``mat_wave_amplitude_m``; rms A / sqrt(6))
 plus, optionally, a fold: a ridge with a Gaussian profile (height
-``mat_fold_height_m``, sigma ``mat_fold_width_m``) along a straight line
-through the middle of the floor.
+``mat_fold_height_m``, sigma ``mat_fold_width_m``) along a straight line that
+the drive crosses (through its position at t = 2 s, at least 30 deg off its
+heading there).
 
 The print lies on the mat by vertical projection: the map point (x, y) is seen
 at (x, y, h(x, y)).  (A real mat keeps arc length; for a 1.5 mm wave over
@@ -21,9 +22,10 @@ the truth with ``height`` (float64); the two agree to well below a micrometre.
 
 A ray from the camera centre c along d meets z = 0 at p0; it meets the mat at
 p = p0 - h(p) g with g = d_xy / (-d_z).  ``intersect`` solves this by
-fixed-point iteration from h(p0): each step shrinks the error by |grad h . g|
-(0.03 for the waves, 0.08 on a fold, times g ~ 0.5-2 near the crosshair), so
-three steps leave micrometres of a millimetre (tested against a solve to
+fixed-point iteration from h(p0) (three table reads): each step shrinks the
+error by |grad h . g| (0.01-0.06 for the slopes here, times g ~ 0.5-2 near the
+crosshair); Aitken's extrapolation of the three iterates removes the error's
+linear part, which leaves well under a micrometre (tested against a solve to
 convergence in float64).
 """
 
@@ -66,19 +68,22 @@ class MatShape:
         wavelength_m: tuple[float, float],
         fold_height_m: float,
         fold_sigma_m: float,
+        fold_through: tuple[float, float, float],
         seed: int,
     ) -> MatShape:
-        """A seeded mat for ``floor``: waves of ``amplitude_m`` and a fold through its middle third."""
+        """A seeded mat: waves of ``amplitude_m`` and a fold through ``fold_through`` (x m, y m,
+        heading deg of the drive there), crossing that heading at 30-150 deg."""
         rng = np.random.default_rng([int(seed), 0x3A7])
         directions = rng.uniform(0.0, 2 * np.pi, _WAVE_TRAINS)
         lengths = rng.uniform(*wavelength_m, _WAVE_TRAINS)
         k = (2 * np.pi / lengths)[:, None] * np.stack([np.cos(directions), np.sin(directions)], 1)
         phase = rng.uniform(0.0, 2 * np.pi, _WAVE_TRAINS)
-        amplitude = np.full(_WAVE_TRAINS, amplitude_m / math.sqrt(_WAVE_TRAINS))
-        width, height = floor.size_m
-        angle = rng.uniform(0.0, np.pi)
+        amplitude = np.full(_WAVE_TRAINS, amplitude_m / _WAVE_TRAINS)
+        x, y, heading_deg = fold_through
+        # The normal of a line at 30-150 deg to the heading is at -60..60 deg to it.
+        angle = math.radians(heading_deg + rng.uniform(-60.0, 60.0))
         normal = np.array([math.cos(angle), math.sin(angle)])
-        through = np.array([width, height]) * rng.uniform(1 / 3, 2 / 3, 2)
+        through = np.array([x, y])
         return cls(
             wave_k=k,
             wave_phase=phase,
@@ -228,11 +233,30 @@ class PaddedHeights:
         ``gx``, ``gy``: each ray's horizontal run per unit of descent (dimensionless).
         """
         X0, Y0 = X.copy(), Y.copy()
-        eta = self.heights(X0, Y0)
-        for step in range(RAY_ITERATIONS):
-            np.multiply(eta, gx, out=X)
+        iterates = [self.heights(X0, Y0)]  # eta_{k+1} = h(p0 - eta_k g) from eta_0 = 0
+        for _ in range(RAY_ITERATIONS - 1):
+            np.multiply(iterates[-1], gx, out=X)
             np.subtract(X0, X, out=X)
-            np.multiply(eta, gy, out=Y)
+            np.multiply(iterates[-1], gy, out=Y)
             np.subtract(Y0, Y, out=Y)
-            if step < RAY_ITERATIONS - 1:
-                eta = self.heights(X, Y)
+            iterates.append(self.heights(X, Y))
+        eta = _aitken(*iterates[-3:])
+        np.multiply(eta, gx, out=X)
+        np.subtract(X0, X, out=X)
+        np.multiply(eta, gy, out=Y)
+        np.subtract(Y0, Y, out=Y)
+
+
+def _aitken(first: np.ndarray, second: np.ndarray, third: np.ndarray) -> np.ndarray:
+    """Aitken's extrapolation of three fixed-point iterates: removes the error's linear part.
+
+    With steps d1, d2 and ratio r = d2 / d1 the limit is third + d2 r / (1 - r); it is used
+    where |r| <= 0.5 (a correction no larger than the last step), else the last iterate.
+    """
+    d1 = second - first
+    d2 = third - second
+    bend = d2 - d1
+    safe = np.where(bend == 0, np.float32(1.0), bend)
+    correction = d2 * d2 / safe
+    ok = (bend != 0) & (np.abs(correction) <= np.abs(d2))
+    return np.where(ok, third - correction, third)

@@ -143,10 +143,10 @@ class SimConfig:
     drive: str = "loop"
     feature_spacing_m: float = 0.35  # distance along the loop between two waypoints
 
-    # --- a mat that is not flat (mat.py): three waves of rms = one wave of this amplitude, a fold
+    # --- a mat that is not flat (mat.py): three waves that lift it at most this much, a fold
     mat_wave_amplitude_m: float = 0.0
     mat_wavelength_m: tuple[float, float] = (0.3, 0.6)
-    mat_fold_height_m: float = 0.0  # a ridge across the middle of the floor, Gaussian profile
+    mat_fold_height_m: float = 0.0  # a ridge the drive crosses (2 s in), Gaussian profile
     mat_fold_width_m: float = 0.015  # its sigma
 
     # --- print errors of the mat (printing.py); the map keeps the nominal edges

@@ -25,28 +25,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundgazer.camera import CameraModel
-from groundgazer.floor import FloorMap, default_floor
+from groundgazer.floor import FloorMap
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Crosshair, Mount, Rig, topdown_from_mount
-from groundgazer.sim import effects
+from groundgazer.sim import effects, scene
 from groundgazer.sim.debris import draw_debris, scatter_debris
-from groundgazer.sim.laser import LaserSpec
-from groundgazer.sim.layout import hand_printed, layout_floor, printed_corners_m
-from groundgazer.sim.lighting import CoarseRays, Lamps, RobotShadow
-from groundgazer.sim.mat import MatShape, MatSurface, PaddedHeights
+from groundgazer.sim.layout import printed_corners_m
+from groundgazer.sim.lighting import CoarseRays
+from groundgazer.sim.mat import MatSurface, PaddedHeights
 from groundgazer.sim.occlusion import floor_objects_along, intruder_coverage, intruders_for
 from groundgazer.sim.presets import SimConfig, SimConfigError, resolved_camera
-from groundgazer.sim.printing import PrintErrors
 from groundgazer.sim.rays import ExposureSamples
 from groundgazer.sim.render import FloorRender, FloorRenderer, FloorView
 from groundgazer.sim.shading import PAD_SQUARES, FloorShader, MarkerPrint, SurfaceCodes
-from groundgazer.sim.trajectory import (
-    DriveLimits,
-    Loop,
-    make_trajectory,
-    make_waypoint_trajectory,
-)
-from groundgazer.sim.waypoints import feature_waypoints
+from groundgazer.sim.trajectory import Loop
 
 log = logging.getLogger(__name__)
 
@@ -112,30 +104,16 @@ class Simulator:
         self.frames = int(frames)
         self.floor: FloorMap
         self.marker_prints: tuple[MarkerPrint, ...] | None
-        self.floor, self.marker_prints = self._laid_floor()
+        self.floor, self.marker_prints = scene.laid_floor(cfg, seed=self.seed)
         self.camera: CameraModel = resolved_camera(cfg)
         self.mount: Mount = cfg.mount
         self.fps = float(cfg.fps)
         # Map units per physical metre: a print (1 + e) too large brings the camera closer.
         self._map_per_m = 1.0 / (1.0 + cfg.print_scale_error)
-        limits = DriveLimits(
-            cfg.speed_max_mps, cfg.speed_min_mps, cfg.turn_rate_max_dps, cfg.accel_max_mps2
+        self.trajectory: Loop = scene.drive(
+            cfg, self.floor, sheet_centres_m=self.marker_sheet_centres_m(), seed=self.seed
         )
-        self.trajectory: Loop = make_trajectory(
-            self.floor, limits, margin_m=cfg.edge_margin_m, seed=self.seed
-        )
-        if cfg.drive == "features":
-            waypoints = feature_waypoints(
-                self.floor,
-                self.trajectory,
-                sheet_centres_m=self.marker_sheet_centres_m(),
-                spacing_m=cfg.feature_spacing_m,
-                seed=self.seed,
-            )
-            self.trajectory = make_waypoint_trajectory(
-                waypoints, limits, frame_period_s=1.0 / self.fps, seed=self.seed
-            )
-        self.mat = self._mat()
+        self.mat = scene.mat(cfg, self.floor, self.trajectory, self._map_per_m, seed=self.seed)
         self.objects = floor_objects_along(
             self.trajectory,
             per_m=cfg.floor_objects_per_m,
@@ -152,9 +130,8 @@ class Simulator:
         )
         surface = SurfaceCodes(cfg.supersampling**2)
         self._samples = ExposureSamples.stratified(cfg.supersampling, cfg.exposure_s)
-        shader = FloorShader(
-            self.floor, surface, prints=self.marker_prints, printing=self._print_errors()
-        )
+        printing = scene.print_errors(cfg, self.floor, seed=self.seed)
+        shader = FloorShader(self.floor, surface, prints=self.marker_prints, printing=printing)
         self._renderer = FloorRenderer(self.camera, shader, self._samples)
         self._colour_table = surface.colour_table(
             {
@@ -166,24 +143,9 @@ class Simulator:
             }
         )
         self._laser_colours = effects.laser_colours(cfg)
-        self._laser = self._laser_spec() if cfg.laser else None
-        self.lamps = (
-            Lamps.over(
-                self.floor,
-                spacing_m=cfg.lamp_spacing_m,
-                height_m=cfg.lamp_height_m,
-                peak_dn=cfg.glare_peak_dn,
-                lobe_deg=cfg.glare_lobe_deg,
-                seed=self.seed,
-            )
-            if cfg.glare_peak_dn > 0
-            else None
-        )
-        self.shadow = (
-            RobotShadow(cfg.shadow_box_robot_m, cfg.shadow_depth, cfg.shadow_penumbra_m)
-            if cfg.shadow_depth > 0
-            else None
-        )
+        self._laser = scene.laser(cfg, self._map_per_m)
+        self.lamps = scene.lamps(cfg, self.floor, seed=self.seed)
+        self.shadow = scene.shadow(cfg)
         self.debris = scatter_debris(self.floor, per_m2=cfg.dust_per_m2, seed=self.seed)
         self._vignetting: np.ndarray | None = None
         self._coarse_rays: CoarseRays | None = None
@@ -192,22 +154,6 @@ class Simulator:
         self.rig = self._true_rig()
 
     # --------------------------------------------------------------- the floor as laid
-    def _laid_floor(self) -> tuple[FloorMap, tuple[MarkerPrint, ...] | None]:
-        """The floor map (layout, printed sizes) and where its markers really lie (None: on the map)."""
-        cfg = self.cfg
-        floor = cfg.floor if cfg.floor is not None else default_floor()
-        if cfg.marker_layout is not None:
-            floor = layout_floor(floor, cfg.marker_layout, size=cfg.marker_layout_size)
-        if cfg.marker_size_range is None and cfg.marker_turn_deg <= 0 and cfg.marker_offset <= 0:
-            return floor, None
-        return hand_printed(
-            floor,
-            size_range=cfg.marker_size_range,
-            turn_deg=cfg.marker_turn_deg,
-            offset=cfg.marker_offset,
-            seed=self.seed,
-        )
-
     def marker_corners_m(self, index: int) -> np.ndarray:
         """Where marker ``index``'s printed sheet really lies: its corners in W (4, 2), top-left first."""
         marker = self.floor.markers[index]
@@ -219,49 +165,6 @@ class Simulator:
         return np.array(
             [self.marker_corners_m(k).mean(axis=0) for k in range(len(self.floor.markers))]
         ).reshape(-1, 2)
-
-    def _mat(self) -> MatSurface | None:
-        cfg = self.cfg
-        if cfg.mat_wave_amplitude_m <= 0 and cfg.mat_fold_height_m <= 0:
-            return None
-        shape = MatShape.random(
-            self.floor,
-            amplitude_m=cfg.mat_wave_amplitude_m * self._map_per_m,
-            wavelength_m=cfg.mat_wavelength_m,
-            fold_height_m=cfg.mat_fold_height_m * self._map_per_m,
-            fold_sigma_m=cfg.mat_fold_width_m,
-            seed=self.seed,
-        )
-        return MatSurface(shape, self.floor)
-
-    def _print_errors(self) -> PrintErrors | None:
-        cfg = self.cfg
-        if cfg.print_bleed_m <= 0 and cfg.print_edge_error_m <= 0 and cfg.print_edge_rag_m <= 0:
-            return None
-        return PrintErrors.random(
-            self.floor,
-            bleed_m=cfg.print_bleed_m,
-            edge_error_m=cfg.print_edge_error_m,
-            rag_m=cfg.print_edge_rag_m,
-            rag_length_m=cfg.print_edge_rag_length_m,
-            pad=PAD_SQUARES,
-            seed=self.seed,
-        )
-
-    def _laser_spec(self) -> LaserSpec:
-        cfg = self.cfg
-        scale = self._map_per_m  # widths and lengths in map units; curvature the other way
-        curvature = cfg.laser_curvature_per_m
-        return LaserSpec(
-            cfg.laser_sigma_white_m * scale,
-            cfg.laser_sigma_blue_m * scale,
-            cfg.laser_arm_m * scale,
-            cfg.laser_fade_m * scale,
-            arm_deg=(float(cfg.laser_arm_deg[0]), float(cfg.laser_arm_deg[1])),
-            curvature_per_m=(curvature[0] / scale, curvature[1] / scale),
-            gain=(float(cfg.laser_arm_gain[0]), float(cfg.laser_arm_gain[1])),
-            gradient=(float(cfg.laser_gain_gradient[0]), float(cfg.laser_gain_gradient[1])),
-        )
 
     # --------------------------------------------------------------- truth
     def __len__(self) -> int:

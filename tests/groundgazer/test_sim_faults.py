@@ -80,8 +80,8 @@ def test_the_renderer_cuts_every_ray_with_the_mat_to_micrometres() -> None:
     error_m = np.hypot(*(got - exact[:, :2]).T)
     near = np.hypot(exact[:, 0] - truth.pose.x_m, exact[:, 1] - truth.pose.y_m) < 0.5
     assert near.sum() > 10000
-    # Micrometres (3 mm waves and a 2 mm fold here; 2 um at the real preset's 1.5 mm) ...
-    assert error_m[near].max() < 1e-5 and np.median(error_m[near]) < 1e-6
+    # Micrometres (3 mm waves and a 2 mm fold here: 3.5 um; 1.8 um at the real preset's) ...
+    assert error_m[near].max() < 6e-6 and np.median(error_m[near]) < 1e-6
     # ... of a mat that moves the floor points by millimetres:
     flat = c[:2] + c[2] * directions[down][:, :2] / -directions[down][:, 2:3]
     assert np.hypot(*(flat - exact[:, :2]).T)[near].max() > 0.002
@@ -90,15 +90,22 @@ def test_the_renderer_cuts_every_ray_with_the_mat_to_micrometres() -> None:
 
 
 def test_corners_and_the_laser_centre_follow_the_mat() -> None:
-    dark = Simulator(clean(laser=False, **WAVY), seed=3, frames=20)
-    lit = Simulator(clean(**FAINT_LASER, **WAVY), seed=3, frames=20)
-    truth = dark.render_truth(FRAME)
-    image = dark.render(FRAME)
+    # Waves only: a line fit cannot follow a laser line bent over a sharp fold (the ray cuts
+    # there are checked above).
+    waves = dict(mat_wave_amplitude_m=0.003)
+    dark = Simulator(clean(laser=False, **waves), seed=3, frames=40)
+    lit = Simulator(clean(**FAINT_LASER, **waves), seed=3, frames=40)
+    # The frame where the mat lifts (or lowers) the crosshair most.
+    heights = [abs(float(dark.mat.height(p.x_m, p.y_m))) for p in map(dark.truth, range(40))]
+    frame = int(np.argmax(heights))
+    assert heights[frame] > 0.0008
+    truth = dark.render_truth(frame)
+    image = dark.render(frame)
     on_mat = _corner_errors(dark, image, truth)
     assert np.median(on_mat) < 0.08 and on_mat.max() < 0.2, on_mat
     assert np.median(_corner_errors(dark, image, truth, flat=True)) > 0.4  # the mat shows
     # The laser planes are vertical: the crosshair centre is the mat point above the robot origin.
-    signal = lit.render(FRAME)[..., 1].astype(np.float64) - image[..., 1]
+    signal = lit.render(frame)[..., 1].astype(np.float64) - image[..., 1]
     theta = np.radians(truth.pose.theta_deg)
     origin = np.array([truth.pose.x_m, truth.pose.y_m])
     t = np.linspace(-0.08, 0.08, 400)[:, None]
@@ -117,7 +124,7 @@ def test_corners_and_the_laser_centre_follow_the_mat() -> None:
         u, v = np.polyval(u_of_v, v), np.polyval(v_of_u, u)
     assert np.hypot(u - truth.crosshair_px[0], v - truth.crosshair_px[1]) < 0.1
     flat_origin = truth.project_world(np.array([[*origin, 0.0]]))[0]
-    assert np.hypot(*(flat_origin - truth.crosshair_px)) > 0.4
+    assert np.hypot(*(flat_origin - truth.crosshair_px)) > 1.0
 
 
 # ------------------------------------------------------------------ print errors
