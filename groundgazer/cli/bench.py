@@ -15,8 +15,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Render fixed-seed drives of the simulator presets (cached), localize every frame on one core, "
         "print each error table beside the paper's Table I, frames/s and the time per stage.",
     )
+    from groundgazer.sim.presets import PRESET_NAMES
+
     parser.add_argument(
-        "--presets", default="paper,hard", help="comma-separated presets (default: paper,hard)"
+        "--presets",
+        default="paper,hard",
+        help=f"comma-separated presets of {', '.join(PRESET_NAMES)} (default: paper,hard)",
     )
     parser.add_argument("--frames", type=int, default=200, help="frames per preset (default 200)")
     parser.add_argument("--seed", type=int, default=0)
@@ -37,7 +41,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.frames < 2:
         raise GroundGazerError(f"--frames: expected at least 2, got {args.frames}")
+    from groundgazer.sim.presets import PRESET_NAMES
+
     presets = [name.strip() for name in args.presets.split(",") if name.strip()]
+    unknown = [name for name in presets if name not in PRESET_NAMES]
+    if unknown or not presets:
+        raise GroundGazerError(
+            f"--presets: unknown {', '.join(unknown) or '(none given)'}; expected some of {', '.join(PRESET_NAMES)}"
+        )
     results = run_benchmark(presets, frames=args.frames, seed=args.seed, cache_dir=args.cache)
     print(f"machine: {machine_description()}; {datetime.date.today().isoformat()}")
     for result in results:

@@ -21,8 +21,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Start the server and a looping simulated drive; prints the dashboard's URL.",
     )
     add_server_arguments(parser)
+    from groundgazer.sim.presets import PRESET_NAMES
+
     parser.add_argument(
-        "--preset", default=None, help="simulator preset (clean, paper, hard; default paper)"
+        "--preset",
+        default=None,
+        help=f"simulator preset ({', '.join(PRESET_NAMES)}; default paper)",
     )
     parser.add_argument(
         "--frames", type=int, default=None, help="frames in the drive before it loops (default 240)"
