@@ -355,3 +355,13 @@ def test_simulate_cli_knows_the_real_presets(tmp_path: Path, capsys) -> None:
 
     assert main(["simulate", "-o", str(tmp_path / "x"), "--preset", "nope", "--frames", "1"]) != 0
     assert "real, real-layout" in capsys.readouterr().err
+
+
+def test_bench_names_unknown_presets_before_rendering_anything(tmp_path: Path, capsys) -> None:
+    from groundgazer.cli import main
+
+    assert main(["bench", "--presets", "real,foggy", "--cache", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("groundgazer bench: error: --presets: unknown foggy")
+    assert "real-layout" in err and len(err.splitlines()) == 1
+    assert not any(tmp_path.iterdir())  # nothing was rendered
