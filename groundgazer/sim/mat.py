@@ -16,8 +16,8 @@ measures.)  Because the laser planes are vertical through the robot axes
 robot origin: its floor coordinates stay the truth whatever the height.
 
 ``h`` is defined as the bilinear interpolation of a table at ``_TABLE_STEP_M``
-(2.5 mm; the table is built from the analytic waves, which it follows to
-better than 0.1 um).  The renderer reads it with ``cv2.remap`` (float32) and
+(2.5 mm; built from the analytic shape, which it follows within 5 um on a fold's
+crest and 0.3 um rms: the table is the mat, the truth uses it too).  The renderer reads it with ``cv2.remap`` (float32) and
 the truth with ``height`` (float64); the two agree to well below a micrometre.
 
 A ray from the camera centre c along d meets z = 0 at p0; it meets the mat at

@@ -255,7 +255,23 @@ def test_a_skewed_bowed_laser_still_crosses_at_the_robot_origin() -> None:
             expected = curve[at, 1 - axis]
             measured, _ = _across_centroid_m(signal, truth, along, axis)
             assert measured == pytest.approx(expected, abs=5e-5), (axis, along)  # 0.05 mm
-    # Far from the centre the arms are millimetres off the robot axes ...
+    # The two bowed lines still cross at the truth's crosshair pixel ...
+    theta = np.radians(truth.pose.theta_deg)
+    origin = np.array([truth.pose.x_m, truth.pose.y_m])
+    t = np.linspace(-0.08, 0.08, 400)[:, None]
+    forward = np.array([np.cos(theta), np.sin(theta)])
+    left = np.array([-np.sin(theta), np.cos(theta)])
+    u_of_v = _line_fit(
+        signal, truth.project_world(origin + t * forward), truth.crosshair_px, steep=True
+    )
+    v_of_u = _line_fit(
+        signal, truth.project_world(origin + t * left), truth.crosshair_px, steep=False
+    )
+    u, v = truth.crosshair_px
+    for _ in range(20):
+        u, v = np.polyval(u_of_v, v), np.polyval(v_of_u, u)
+    assert np.hypot(u - truth.crosshair_px[0], v - truth.crosshair_px[1]) < 0.1
+    # ... while far from the centre the arms are millimetres off the robot axes ...
     assert abs(_across_centroid_m(signal, truth, 0.09, 0)[0]) > 0.0015
     # ... and the rig says which way they point, as ``calibrate topdown`` measures it.
     assert lit.rig.extra["laser"] == {"x_arm_deg": 0.5, "y_arm_deg": 91.0}
