@@ -292,7 +292,14 @@ BEND_MIN_T = 4.0  # a bend is used when its curvature is this many standard erro
 LINE_SAMPLE_CORRELATION = 5.0  # profiles per independent line-centre sample (uncertainty.py)
 
 
-def fit_bend(line: LineFit, points: np.ndarray, weights: np.ndarray, *, min_points: int) -> LineFit:
+def fit_bend(
+    line: LineFit,
+    points: np.ndarray,
+    weights: np.ndarray,
+    *,
+    min_points: int,
+    min_curvature: float = 0.0,
+) -> LineFit:
     """``line`` with its bend (``LineFit.bend``) if the samples' offsets from it curve
     significantly, else ``line`` itself.
 
@@ -301,7 +308,9 @@ def fit_bend(line: LineFit, points: np.ndarray, weights: np.ndarray, *, min_poin
     sagitta over 50 mm): a quadratic in the distance along the line removes it.  The offsets'
     Tukey weights are recomputed against the quadratic; the curvature must stand out of its
     standard error (line centres of neighbouring profiles are correlated, so by
-    ``LINE_SAMPLE_CORRELATION``), so a straight arm keeps its straight fit and its variance.
+    ``LINE_SAMPLE_CORRELATION``), and be at least ``min_curvature`` (1 / the points' unit):
+    an arm along a chessboard edge has lopsided profiles whose tiny, significant "bend" is no
+    bow.  A straight arm keeps its straight fit and its variance.
     """
     ok = np.isfinite(points).all(axis=1) & (weights > 0)
     if ok.sum() < max(min_points, 12):
@@ -329,7 +338,7 @@ def fit_bend(line: LineFit, points: np.ndarray, weights: np.ndarray, *, min_poin
         cov = s2 * LINE_SAMPLE_CORRELATION * np.linalg.inv(normal_matrix)
     except np.linalg.LinAlgError:
         return line
-    if abs(theta[2]) < BEND_MIN_T * np.sqrt(max(cov[2, 2], 1e-30)):
+    if abs(theta[2]) < max(BEND_MIN_T * np.sqrt(max(cov[2, 2], 1e-30)), 0.5 * min_curvature):
         return line
     return LineFit(
         line.point,
@@ -364,6 +373,7 @@ def fit_crosshair(
     min_stations: int,
     max_sigma: float,
     arm_angles_deg: tuple[float, float] = (0.0, 90.0),
+    min_curvature: float = 0.0,
 ) -> CrosshairFit | None:
     """Fit both arms in lattice coordinates and intersect them.
 
@@ -373,7 +383,8 @@ def fit_crosshair(
     fits badly (residual scale above ``max_sigma``, lattice units) or
     contradicts the other arm's direction is refitted with its direction fixed
     by the other arm (the laser's arms are rigid): a weak arm still gives the
-    crosshair's position along the strong one.
+    crosshair's position along the strong one.  An arm that bows (``fit_bend``, curvature at
+    least ``min_curvature`` in 1 / lattice units) is a parabola; the arms meet where the curves do.
     """
     arms = (arm_x, arm_y)
     lattice = [
@@ -419,8 +430,12 @@ def fit_crosshair(
             return None
     fx, fy = fits
     assert fx is not None and fy is not None
-    fx = fit_bend(fx, lattice[0], arms[0].weights, min_points=min_stations)
-    fy = fit_bend(fy, lattice[1], arms[1].weights, min_points=min_stations)
+    fx = fit_bend(
+        fx, lattice[0], arms[0].weights, min_points=min_stations, min_curvature=min_curvature
+    )
+    fy = fit_bend(
+        fy, lattice[1], arms[1].weights, min_points=min_stations, min_curvature=min_curvature
+    )
     centre = intersect_curves(fx, fy)
     if centre is None:
         return None

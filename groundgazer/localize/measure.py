@@ -459,4 +459,5 @@ def _fit_laser(
         min_stations=config.min_stations,
         max_sigma=config.max_arm_sigma_m / regions.square_m,
         arm_angles_deg=regions.laser_angles_deg,
+        min_curvature=config.min_arm_curvature_per_m * regions.square_m,
     )
