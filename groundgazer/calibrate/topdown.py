@@ -39,7 +39,12 @@ from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import corner_and_quadrant_points, grow_corners, refiner
-from groundgazer.localize.crosshair import DEFAULT_FLOOR_BGR, laser_coefficients
+from groundgazer.localize.crosshair import (
+    DEFAULT_FLOOR_BGR,
+    CrosshairFit,
+    arm_curvature,
+    laser_coefficients,
+)
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.markers import detect_markers
 from groundgazer.localize.measure import RigRegions, measure_frame
@@ -131,9 +136,12 @@ def calibrate_topdown(
         laser = None
         if mode == "laser" and m.crosshair is not None:
             base = np.rad2deg(np.arctan2(forward[1], forward[0]))
+            bow_x, bow_y = _arm_bows(m.crosshair, current)
             laser = {
                 "x_arm_deg": float(_wrap(m.crosshair.arm_x.angle_deg - base)),
                 "y_arm_deg": float(_wrap(m.crosshair.arm_y.angle_deg - base)),
+                "x_arm_curvature_per_m": bow_x,
+                "y_arm_curvature_per_m": bow_y,
             }
         current = _rig_with(
             rig,
@@ -149,6 +157,31 @@ def calibrate_topdown(
         corners, residual = m.corners.px, m.homography.residual_px
         result_rig = current
     return TopDownCalibration(result_rig, crosshair_px, square, corners, residual, forward_from)
+
+
+MIN_BOW_PER_M = 0.01  # a bow below this is left out (0.11 mm sagitta over 300 mm, 0.04 mm bias)
+
+
+def _arm_bows(fit: CrosshairFit, rig: Rig) -> tuple[float, float]:
+    """Each laser arm's bow (1/m, towards the arm's left): the rig's current one plus what is
+    left in this frame's line centres, where that stands four standard errors out of zero and
+    the bow is at least ``MIN_BOW_PER_M`` (an arm along a chessboard edge has lopsided profiles
+    that look slightly bent; a laser's real bow is a property of its optics)."""
+    section = rig.extra.get("laser")
+    current = section if isinstance(section, dict) else {}
+    out = []
+    assert fit.samples is not None
+    for axis, samples in enumerate(fit.samples):
+        key = ("x", "y")[axis] + "_arm_curvature_per_m"
+        bow = float(current.get(key, 0.0))
+        points = samples.points_m
+        # the x arm's left is robot +y, the y arm's is robot -x
+        across = points[:, 1] if axis == 0 else -points[:, 0]
+        found = arm_curvature(samples.stations_m, across, samples.weights)
+        if found is not None and abs(found[0]) >= 4.0 * found[1]:
+            bow += found[0]
+        out.append(round(bow, 4) if abs(bow) >= MIN_BOW_PER_M else 0.0)
+    return out[0], out[1]
 
 
 def _wrap(angle: float) -> float:

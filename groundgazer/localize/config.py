@@ -46,9 +46,6 @@ class LocalizerConfig:
     max_arm_sigma_m: float = (
         0.0006  # an arm whose line-centre scatter exceeds this is refitted along the other
     )
-    # a bowed arm is fitted as a parabola from this curvature on (1/m; 0.005: a 0.06 mm sagitta
-    # over the arms' 300 mm, a 0.02 mm bias at the crosshair if ignored)
-    min_arm_curvature_per_m: float = 0.005
     heading_source: str = (
         "chessboard"  # chessboard lines vs the calibration (measured best), or the laser arms
     )

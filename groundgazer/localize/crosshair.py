@@ -49,16 +49,13 @@ class ArmSamples:
 
 @dataclass(frozen=True)
 class LineFit:
-    """A line ``point + t * direction`` (unit direction, oriented towards increasing station),
-    or a bent one: ``bend`` = (a, b, c), the curve's offset from that line along its left normal
-    is a + b u + c u^2 at u along it (a laser line bowed by its optics; zeros: straight)."""
+    """A line ``point + t * direction`` (unit direction, oriented towards increasing station)."""
 
     point: np.ndarray
     direction: np.ndarray
     sigma: float  # robust residual scale, same units as the points
     used: int
     angle_sigma_rad: float  # standard error of the direction
-    bend: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def angle_deg(self) -> float:
@@ -68,29 +65,19 @@ class LineFit:
     def normal(self) -> np.ndarray:
         return np.array([-self.direction[1], self.direction[0]])
 
-    def tangent_at(self, point: np.ndarray) -> LineFit:
-        """The straight line touching the curve where ``point`` projects onto it (the line
-        itself when straight)."""
-        a, b, c = self.bend
-        if a == b == c == 0.0:
-            return self
-        u = float((np.asarray(point) - self.point) @ self.direction)
-        on_curve = self.point + u * self.direction + (a + b * u + c * u * u) * self.normal
-        tangent = self.direction + (b + 2.0 * c * u) * self.normal
-        tangent /= np.linalg.norm(tangent)
-        return LineFit(on_curve, tangent, self.sigma, self.used, self.angle_sigma_rad)
-
 
 @dataclass(frozen=True)
 class CrosshairFit:
     """The crosshair in lattice coordinates: centre (2,), both arm lines, and the
-    heading of the laser's x arm in the lattice frame (deg) with its standard error."""
+    heading of the laser's x arm in the lattice frame (deg) with its standard error;
+    ``samples``: the arms' line centres as fitted (robot frame, nominal calibration)."""
 
     centre_lattice: np.ndarray
     arm_x: LineFit
     arm_y: LineFit
     heading_lattice_deg: float
     heading_sigma_deg: float
+    samples: tuple[ArmSamples, ArmSamples] | None = None
 
 
 def laser_coefficients(blue_bgr: np.ndarray, white_bgr: np.ndarray) -> tuple[float, float]:
@@ -288,81 +275,44 @@ def fit_line_along(
     )
 
 
-BEND_MIN_T = 4.0  # a bend is used when its curvature is this many standard errors from zero
 LINE_SAMPLE_CORRELATION = 5.0  # profiles per independent line-centre sample (uncertainty.py)
 
 
-def fit_bend(
-    line: LineFit,
-    points: np.ndarray,
-    weights: np.ndarray,
-    *,
-    min_points: int,
-    min_curvature: float = 0.0,
-) -> LineFit:
-    """``line`` with its bend (``LineFit.bend``) if the samples' offsets from it curve
-    significantly, else ``line`` itself.
+def arm_curvature(
+    stations_m: np.ndarray, across_m: np.ndarray, weights: np.ndarray
+) -> tuple[float, float] | None:
+    """A laser arm's bow from its line centres: the curvature (1/m) of the parabola
+    across = a + b s + (k / 2) s^2 through the samples (station s along the arm from the
+    crosshair, ``across`` its offset towards the arm's left, both metres), with its standard
+    error (neighbouring profiles correlated by ``LINE_SAMPLE_CORRELATION``); Tukey-weighted.
+    None with too few samples.
 
-    A straight line fitted to a bowed laser arm sits off the arm at the crosshair by about
-    the curvature times the mean squared distance of the samples (0.1-0.2 mm for a 0.3 mm
-    sagitta over 50 mm): a quadratic in the distance along the line removes it.  The offsets'
-    Tukey weights are recomputed against the quadratic; the curvature must stand out of its
-    standard error (line centres of neighbouring profiles are correlated, so by
-    ``LINE_SAMPLE_CORRELATION``), and be at least ``min_curvature`` (1 / the points' unit):
-    an arm along a chessboard edge has lopsided profiles whose tiny, significant "bend" is no
-    bow.  A straight arm keeps its straight fit and its variance.
+    The bow belongs to the laser's optics, not to a frame: ``calibrate topdown`` measures it
+    once (rig.yaml ``laser``), and the localizer takes it out of every frame's samples.
     """
-    ok = np.isfinite(points).all(axis=1) & (weights > 0)
-    if ok.sum() < max(min_points, 12):
-        return line
-    d = points[ok] - line.point
-    u = d @ line.direction
-    r = d @ line.normal
-    w0 = weights[ok]
-    A = np.column_stack([np.ones_like(u), u, u * u])
+    ok = np.isfinite(across_m) & np.isfinite(stations_m) & (weights > 0)
+    if ok.sum() < 12:
+        return None
+    s, r, w0 = stations_m[ok], across_m[ok], weights[ok]
+    A = np.column_stack([np.ones_like(s), s, 0.5 * s * s])
     w = w0.copy()
     theta = np.zeros(3)
-    for _ in range(3):
+    for _ in range(4):
         sw = np.sqrt(w)
         theta, *_ = np.linalg.lstsq(A * sw[:, None], r * sw, rcond=None)
-        w, sigma = tukey_reweight(r - A @ theta, w0, w)
+        w, _sigma = tukey_reweight(r - A @ theta, w0, w)
     used = w > 0
     n = int(used.sum())
     if n < 12:
-        return line
+        return None
     wn = w[used] / w[used].mean()
     e = r[used] - A[used] @ theta
     s2 = float(wn @ (e * e)) / (n - 3)
-    normal_matrix = (A[used] * wn[:, None]).T @ A[used]
     try:
-        cov = s2 * LINE_SAMPLE_CORRELATION * np.linalg.inv(normal_matrix)
+        cov = s2 * LINE_SAMPLE_CORRELATION * np.linalg.inv((A[used] * wn[:, None]).T @ A[used])
     except np.linalg.LinAlgError:
-        return line
-    if abs(theta[2]) < max(BEND_MIN_T * np.sqrt(max(cov[2, 2], 1e-30)), 0.5 * min_curvature):
-        return line
-    return LineFit(
-        line.point,
-        line.direction,
-        line.sigma,
-        line.used,
-        line.angle_sigma_rad,
-        (float(theta[0]), float(theta[1]), float(theta[2])),
-    )
-
-
-def intersect_curves(a: LineFit, b: LineFit, *, iterations: int = 4) -> np.ndarray | None:
-    """Intersection of two (possibly bent) arms: straight lines first, then the tangents there."""
-    point = intersect(a, b)
-    for _ in range(iterations if point is not None else 0):
-        assert point is not None
-        moved = intersect(a.tangent_at(point), b.tangent_at(point))
-        if moved is None:
-            return None
-        done = np.linalg.norm(moved - point) < 1e-9
-        point = moved
-        if done:
-            break
-    return point
+        return None
+    return float(theta[2]), float(np.sqrt(max(cov[2, 2], 0.0)))
 
 
 def fit_crosshair(
@@ -373,7 +323,6 @@ def fit_crosshair(
     min_stations: int,
     max_sigma: float,
     arm_angles_deg: tuple[float, float] = (0.0, 90.0),
-    min_curvature: float = 0.0,
 ) -> CrosshairFit | None:
     """Fit both arms in lattice coordinates and intersect them.
 
@@ -383,8 +332,8 @@ def fit_crosshair(
     fits badly (residual scale above ``max_sigma``, lattice units) or
     contradicts the other arm's direction is refitted with its direction fixed
     by the other arm (the laser's arms are rigid): a weak arm still gives the
-    crosshair's position along the strong one.  An arm that bows (``fit_bend``, curvature at
-    least ``min_curvature`` in 1 / lattice units) is a parabola; the arms meet where the curves do.
+    crosshair's position along the strong one.  (A bowed arm is straightened before: the
+    samples' robot-frame offsets lose the calibrated bow, ``measure._fit_laser``.)
     """
     arms = (arm_x, arm_y)
     lattice = [
@@ -430,18 +379,11 @@ def fit_crosshair(
             return None
     fx, fy = fits
     assert fx is not None and fy is not None
-    fx = fit_bend(
-        fx, lattice[0], arms[0].weights, min_points=min_stations, min_curvature=min_curvature
-    )
-    fy = fit_bend(
-        fy, lattice[1], arms[1].weights, min_points=min_stations, min_curvature=min_curvature
-    )
-    centre = intersect_curves(fx, fy)
+    centre = intersect(fx, fy)
     if centre is None:
         return None
-    # the arms' directions where they cross (tangents of bent arms)
-    hx = fx.tangent_at(centre).angle_deg - arm_angles_deg[0]
-    hy = fy.tangent_at(centre).angle_deg - arm_angles_deg[1]
+    hx = fx.angle_deg - arm_angles_deg[0]
+    hy = fy.angle_deg - arm_angles_deg[1]
     hy = hx + ((hy - hx + 180.0) % 360.0 - 180.0)
     vx, vy = fx.angle_sigma_rad**2, fy.angle_sigma_rad**2
     if not np.isfinite(vx) or not np.isfinite(vy):
@@ -450,4 +392,4 @@ def fit_crosshair(
     else:
         heading = (hx / vx + hy / vy) / (1 / vx + 1 / vy)
         sigma = np.rad2deg(np.sqrt(1 / (1 / vx + 1 / vy)))
-    return CrosshairFit(centre, fx, fy, float(heading), float(sigma))
+    return CrosshairFit(centre, fx, fy, float(heading), float(sigma), (arm_x, arm_y))

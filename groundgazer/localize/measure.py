@@ -64,6 +64,7 @@ class RigRegions:
     arms: FloorWindow  # profiles across the x arm (first half of the rows), then the y arm
     stations_m: np.ndarray  # (rows/2,) station of each profile along its arm
     laser_angles_deg: tuple[float, float]
+    laser_curvatures_per_m: tuple[float, float]  # each arm's calibrated bow (rig.yaml laser)
     square_m: float
     vibration: VibrationModel | None
     sheet_grow_m: float  # how far a marker's sheet reaches beyond its ink (masking.py)
@@ -101,6 +102,10 @@ class RigRegions:
         section = rig.extra.get("laser")
         calibrated: dict = section if isinstance(section, dict) else {}
         angles = (float(calibrated.get("x_arm_deg", 0.0)), float(calibrated.get("y_arm_deg", 90.0)))
+        bows = (
+            float(calibrated.get("x_arm_curvature_per_m", 0.0)),
+            float(calibrated.get("y_arm_curvature_per_m", 0.0)),
+        )
         return cls(
             lattice,
             mask,
@@ -108,6 +113,7 @@ class RigRegions:
             arms,
             strips[0][1],
             angles,
+            bows,
             s,
             VibrationModel.from_rig(rig),
             _sheet_grow_m(floor),
@@ -440,11 +446,14 @@ def _fit_laser(
     for axis in (0, 1):
         rows = slice(axis * n, (axis + 1) * n)
         a, w = across[rows], weights[rows].copy()
+        # the calibrated bow out: a parabola tangent at the crosshair, towards the arm's left
+        # (+y for the x arm, -x for the y arm), so that the arm fits a straight line
+        bow = 0.5 * regions.laser_curvatures_per_m[axis] * stations * stations
         if axis == 0:
-            points = np.column_stack([stations, a])
+            points = np.column_stack([stations, a - bow])
             core = np.array([0.0, 2.5 * LASER_SIGMA_M])
         else:
-            points = np.column_stack([a, stations])
+            points = np.column_stack([a + bow, stations])
             core = np.array([2.5 * LASER_SIGMA_M, 0.0])
         ends = np.floor(
             apply_homography(H_lattice_robot, np.vstack([points - core, points + core]))
@@ -459,5 +468,4 @@ def _fit_laser(
         min_stations=config.min_stations,
         max_sigma=config.max_arm_sigma_m / regions.square_m,
         arm_angles_deg=regions.laser_angles_deg,
-        min_curvature=config.min_arm_curvature_per_m * regions.square_m,
     )

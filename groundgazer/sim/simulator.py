@@ -256,11 +256,14 @@ class Simulator:
             search_radius_px=self.cfg.crosshair_search_radius_px,
         )
         extra: dict = {"motion": self._declared_motion()}
-        if tuple(self.cfg.laser_arm_deg) != (0.0, 90.0) and self.cfg.laser:
-            # What ``calibrate topdown`` measures on this rig: the arms' directions in R.
+        bows = self.cfg.laser_curvature_per_m
+        if self.cfg.laser and (tuple(self.cfg.laser_arm_deg) != (0.0, 90.0) or any(bows)):
+            # What ``calibrate topdown`` measures on this rig: the arms' directions in R, their bows.
             extra["laser"] = {
                 "x_arm_deg": float(self.cfg.laser_arm_deg[0]),
                 "y_arm_deg": float(self.cfg.laser_arm_deg[1]),
+                "x_arm_curvature_per_m": float(bows[0]),
+                "y_arm_curvature_per_m": float(bows[1]),
             }
         return Rig(
             camera=self.camera,

@@ -171,3 +171,31 @@ def test_calibrate_topdown_command_keeps_other_sections(
     )
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "--corners" in err
+
+
+def test_a_bowed_laser_is_measured_and_taken_out_of_every_frame() -> None:
+    """A laser whose arms bow (0.35 / 0.30 mm sagitta over 300 mm, as lab lasers do): calibrate
+    topdown measures each arm's bow, and the localizer then measures the crosshair as exactly as
+    with a straight laser; without the bow it is off by about a third of the sagitta."""
+    bowed = replace(preset("clean"), laser_sagitta_m=(0.00035, -0.0003))
+    sim = Simulator(bowed, seed=0, frames=1)
+    sim.trajectory = StandStill(1.43, 1.27, 90.0)
+    frame = sim.render(0)
+    true_bows = bowed.laser_curvature_per_m
+    result = calibrate_topdown(frame, Rig(camera=sim.rig.camera), sim.floor)
+    laser = result.rig.extra["laser"]
+    assert abs(laser["x_arm_curvature_per_m"] - true_bows[0]) < 0.008
+    assert abs(laser["y_arm_curvature_per_m"] - true_bows[1]) < 0.008
+
+    truth = sim.truth(0)
+
+    def error_mm(rig: Rig) -> float:
+        pose = Localizer(rig, sim.floor).process(frame, t=0.0, frame=0).pose
+        return float(np.hypot(pose.x_m - truth.x_m, pose.y_m - truth.y_m) * 1000)
+
+    straight = replace(
+        sim.rig,
+        extra={**sim.rig.extra, "laser": {"x_arm_deg": 0.0, "y_arm_deg": 90.0}},
+    )
+    assert error_mm(sim.rig) < 0.03
+    assert error_mm(straight) > 0.06

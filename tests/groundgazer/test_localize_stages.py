@@ -11,6 +11,7 @@ from groundgazer.geometry import apply_homography
 from groundgazer.localize.crosshair import (
     DEFAULT_FLOOR_BGR,
     ArmSamples,
+    arm_curvature,
     fit_crosshair,
     fit_line,
     laser_coefficients,
@@ -192,34 +193,19 @@ def test_fit_crosshair_intersects_the_arms_in_lattice_coordinates() -> None:
 
 
 @pytest.mark.parametrize("curvature_per_m", [0.0, 0.031, -0.045])
-def test_fit_crosshair_is_not_biased_by_bowed_arms(curvature_per_m: float) -> None:
-    """Arms bowed as a real laser's optics bow them (a parabola tangent at the centre; 0.031 /m
-    is a 0.35 mm sagitta over the arms' 300 mm): the centre and heading stay exact, where a
-    straight fit is off by half the curvature times the mean squared station (~0.13 mm)."""
-    a = np.deg2rad(-35.0)
-    H_lattice_robot = np.array(
-        [
-            [np.cos(a) / SQUARE, -np.sin(a) / SQUARE, 0.3],
-            [np.sin(a) / SQUARE, np.cos(a) / SQUARE, 0.6],
-            [0, 0, 1],
-        ]
-    )
+def test_arm_curvature_of_a_bowed_arm(curvature_per_m: float) -> None:
+    """A bow as a real laser's optics make it (0.031 /m: a 0.35 mm sagitta over the arms'
+    300 mm), measured from noisy line centres, with a standard error that covers the error."""
     rng = np.random.default_rng(5)
     stations = np.concatenate([-np.linspace(0.15, 0.012, 90), np.linspace(0.012, 0.15, 90)])
-    bow = 0.5 * curvature_per_m * stations**2
-    noise = rng.normal(0, 2e-5, (2, stations.size))
-    arm_x = ArmSamples(
-        np.column_stack([stations, bow + noise[0]]), np.ones(stations.size), stations
-    )
-    arm_y = ArmSamples(
-        np.column_stack([-bow + noise[1], stations]), np.ones(stations.size), stations
-    )
-    fit = fit_crosshair(arm_x, arm_y, H_lattice_robot, min_stations=25, max_sigma=0.01)
-    assert fit is not None
-    assert np.linalg.norm(fit.centre_lattice - [0.3, 0.6]) * SQUARE < 2e-5
-    assert abs(fit.heading_lattice_deg - (-35.0)) < 0.02
-    # a straight arm keeps its straight fit (no extra variance for nothing)
-    assert (fit.arm_x.bend == (0.0, 0.0, 0.0)) == (curvature_per_m == 0.0)
+    across = 0.0004 + 0.002 * stations + 0.5 * curvature_per_m * stations**2
+    across += rng.normal(0, 2e-5, stations.size)
+    across[::17] += 0.003  # a few profiles on ink or a glint
+    found = arm_curvature(stations, across, np.ones(stations.size))
+    assert found is not None
+    curvature, sigma = found
+    assert abs(curvature - curvature_per_m) < max(3 * sigma, 1e-3)
+    assert sigma < 0.005
 
 
 def test_candidates_follow_square_jumps_and_quarter_turns() -> None:

@@ -273,8 +273,14 @@ def test_a_skewed_bowed_laser_still_crosses_at_the_robot_origin() -> None:
     assert np.hypot(u - truth.crosshair_px[0], v - truth.crosshair_px[1]) < 0.1
     # ... while far from the centre the arms are millimetres off the robot axes ...
     assert abs(_across_centroid_m(signal, truth, 0.09, 0)[0]) > 0.0015
-    # ... and the rig says which way they point, as ``calibrate topdown`` measures it.
-    assert lit.rig.extra["laser"] == {"x_arm_deg": 0.5, "y_arm_deg": 91.0}
+    # ... and the rig says which way they point and bow, as ``calibrate topdown`` measures it.
+    bows = lit.cfg.laser_curvature_per_m
+    assert lit.rig.extra["laser"] == {
+        "x_arm_deg": 0.5,
+        "y_arm_deg": 91.0,
+        "x_arm_curvature_per_m": bows[0],
+        "y_arm_curvature_per_m": bows[1],
+    }
     assert truth.crosshair_px == pytest.approx(lit.rig.crosshair.expected_px)
 
 

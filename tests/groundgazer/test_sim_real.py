@@ -59,7 +59,7 @@ def test_old_presets_render_bit_identical_frames(name: str) -> None:
     poses = np.array([[p.x_m, p.y_m, p.theta_deg] for p in (sim.truth(k) for k in range(40))])
     assert (*frames, hashlib.sha256(poses.tobytes()).hexdigest()[:16]) == GOLDEN[name]
     assert sim.floor == default_floor() and sim.marker_prints is None and sim.mat is None
-    assert sim.rig.extra == {}
+    assert set(sim.rig.extra) == {"motion"}  # what the drive asks of the robot, nothing more
 
 
 # Fields that shape a fault without switching it on (the same default in every preset).
@@ -345,7 +345,13 @@ def test_simulate_real_writes_a_nominal_map_and_the_true_rig(tmp_path: Path) -> 
     }
     assert all(m.up_deg == 90.0 for m in floor.markers)
     rig = load_rig(out / "rig.yaml")
-    assert rig.extra["laser"] == {"x_arm_deg": 0.2, "y_arm_deg": 90.7}
+    bows = preset("real").laser_curvature_per_m
+    assert rig.extra["laser"] == {
+        "x_arm_deg": 0.2,
+        "y_arm_deg": 90.7,
+        "x_arm_curvature_per_m": pytest.approx(bows[0]),
+        "y_arm_curvature_per_m": pytest.approx(bows[1]),
+    }
     assert rig.mount == preset("real").mount  # physical, whatever the print's scale
     assert np.array_equal(cv2.imread(str(out / "frames" / "000001.png")), sim.render(1))
 
