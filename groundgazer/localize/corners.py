@@ -28,12 +28,17 @@ _QUADRANT_STEPS = (
 )
 
 
-def corner_and_quadrant_points(lattice_idx: np.ndarray) -> np.ndarray:
+def corner_and_quadrant_points(
+    lattice_idx: np.ndarray, offsets: np.ndarray | None = None
+) -> np.ndarray:
     """Lattice points ``(N*5,2)``: each corner followed by its four quadrant test points
-    (++, -+, --, +-), the layout ``candidates_from_quadrants`` takes once mapped to pixels."""
-    return (np.asarray(lattice_idx, dtype=np.float64)[:, None, :] + _QUADRANT_STEPS[None]).reshape(
-        -1, 2
-    )
+    (++, -+, --, +-), the layout ``candidates_from_quadrants`` takes once mapped to pixels.
+    ``offsets`` ``(N,)``: each corner's test points at +-offset squares along both axes
+    (default ``QUADRANT_OFFSET``; closer for a corner next to a marker's sheet)."""
+    idx = np.asarray(lattice_idx, dtype=np.float64).reshape(-1, 2)
+    steps = _QUADRANT_STEPS[None] / QUADRANT_OFFSET
+    scale = QUADRANT_OFFSET if offsets is None else np.asarray(offsets, dtype=np.float64)
+    return (idx[:, None, :] + steps * np.reshape(scale, (-1, 1, 1))).reshape(-1, 2)
 
 
 @dataclass(frozen=True)
@@ -130,18 +135,20 @@ def candidates_from_quadrants(
     *,
     window_frac: float,
     window_px: tuple[int, int],
+    offsets: np.ndarray | None = None,
 ) -> CornerCandidates:
     """Build candidates from ``(N,5,2)`` pixels: each corner followed by its four quadrant points.
 
     The half window follows the local square size in pixels (quadrant points lie
-    0.15 squares from the corner along both axes, i.e. 0.212 squares away).
+    ``offsets`` squares, default 0.15, from the corner along both axes).
     """
     pts = np.asarray(corner_and_quadrants_px, dtype=np.float64).reshape(-1, 5, 2)
     corner = pts[:, 0]
     quads = pts[:, 1:]
     ok = np.isfinite(pts).all(axis=(1, 2))
     spread = np.linalg.norm(quads - corner[:, None, :], axis=2)
-    square_px = np.where(ok, spread.min(axis=1) / (QUADRANT_OFFSET * np.sqrt(2)), 0.0)
+    offset = QUADRANT_OFFSET if offsets is None else np.asarray(offsets, dtype=np.float64)
+    square_px = np.where(ok, spread.min(axis=1) / (offset * np.sqrt(2)), 0.0)
     half = np.clip(np.round(window_frac * square_px), window_px[0], window_px[1])
     keep = ok & (window_frac * square_px >= window_px[0])
     return CornerCandidates(
@@ -297,6 +304,39 @@ def fit_lattice_homography(
     return LatticeHomography(H / H[2, 2], inliers, rms)
 
 
+def weighted_homography(src: np.ndarray, dst: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
+    """The homography ``dst ~ H src`` minimising the weighted algebraic error (Hartley-normalised
+    DLT, each point's two equations scaled by the square root of its weight); None if degenerate.
+    ``src``, ``dst`` ``(N,2)``, ``weights`` ``(N,)`` >= 0."""
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    w = np.sqrt(np.asarray(weights, dtype=np.float64))
+    if int((w > 0).sum()) < 4:
+        return None
+
+    def normaliser(points: np.ndarray) -> np.ndarray:
+        centre = points.mean(axis=0)
+        scale = np.sqrt(2.0) / max(float(np.mean(np.linalg.norm(points - centre, axis=1))), 1e-12)
+        return np.array([[scale, 0, -scale * centre[0]], [0, scale, -scale * centre[1]], [0, 0, 1]])
+
+    Ts, Td = normaliser(src), normaliser(dst)
+    s = apply_homography(Ts, src)
+    d = apply_homography(Td, dst)
+    x, y, u, v = s[:, 0], s[:, 1], d[:, 0], d[:, 1]
+    one, zero = np.ones_like(x), np.zeros_like(x)
+    rows_u = np.column_stack([x, y, one, zero, zero, zero, -u * x, -u * y, -u])
+    rows_v = np.column_stack([zero, zero, zero, x, y, one, -v * x, -v * y, -v])
+    A = np.vstack([rows_u * w[:, None], rows_v * w[:, None]])
+    try:
+        _, singular, vt = np.linalg.svd(A)
+    except np.linalg.LinAlgError:
+        return None
+    if singular[-2] < 1e-12:
+        return None
+    H = np.linalg.inv(Td) @ vt[-1].reshape(3, 3) @ Ts
+    return H / H[2, 2] if abs(H[2, 2]) > 1e-15 else None
+
+
 def _spans_two_dimensions(lattice: np.ndarray) -> bool:
     """At least two distinct rows and columns and not all on one line."""
     if len(lattice) < 4:
@@ -306,7 +346,7 @@ def _spans_two_dimensions(lattice: np.ndarray) -> bool:
     return bool(s[-1] > 0.5)
 
 
-RefineFn = Callable[[np.ndarray, np.ndarray, float], RefinedCorners]
+RefineFn = Callable[[np.ndarray, np.ndarray, float, np.ndarray | None], RefinedCorners]
 
 
 def refiner(
@@ -317,12 +357,18 @@ def refiner(
     window_px: tuple[int, int],
     min_contrast: float,
 ) -> RefineFn:
-    """``refine(idx, px5, max_shift_frac)`` for ``grow_corners``: candidates from each corner
-    and its quadrant points ``(N,5,2)`` px, refined in ``image_bgr``; the accepted corners."""
+    """``refine(idx, px5, max_shift_frac, offsets)`` for ``grow_corners``: candidates from each
+    corner and its quadrant points ``(N,5,2)`` px (test points ``offsets`` squares out, None:
+    the default), refined in ``image_bgr``; the accepted corners."""
 
-    def refine(lattice_idx: np.ndarray, px5: np.ndarray, max_shift_frac: float) -> RefinedCorners:
+    def refine(
+        lattice_idx: np.ndarray,
+        px5: np.ndarray,
+        max_shift_frac: float,
+        offsets: np.ndarray | None,
+    ) -> RefinedCorners:
         candidates = candidates_from_quadrants(
-            lattice_idx, px5, window_frac=window_frac, window_px=window_px
+            lattice_idx, px5, window_frac=window_frac, window_px=window_px, offsets=offsets
         )
         refined, _ = refine_corners(
             image_bgr, candidates, camera, max_shift_frac=max_shift_frac, min_contrast=min_contrast
@@ -343,13 +389,14 @@ def grow_corners(
     first_shift_frac: float = 1.0,
     later_shift_frac: float = 0.5,
     rounds: int = 4,
+    offsets: np.ndarray | None = None,
 ) -> tuple[RefinedCorners, LatticeHomography | None]:
     """Every corner of ``lattice_idx`` that can be found, grown through the local homography.
 
     ``first_px`` ``(N,5,2)``: first guesses of each corner and its quadrant points (from a
-    coarse lattice, or from a homography of a few known corners); ``refine(idx, px5,
-    max_shift_frac)`` refines candidates (cornerSubPix + X-corner test) and returns the
-    accepted ones.  All corners are tried at their first guesses (a corner may wander up to
+    coarse lattice, or from a homography of a few known corners; the points ``offsets`` (N,)
+    squares out, None: the default); ``refine(idx, px5, max_shift_frac, offsets)`` refines
+    candidates (cornerSubPix + X-corner test) and returns the accepted ones.  All corners are tried at their first guesses (a corner may wander up to
     ``first_shift_frac`` of its window), the accepted ones fit a homography, which predicts
     the others better; they are tried again (``later_shift_frac``) until no corner is added.
     A first guess that is poor far from the crosshair (fisheye, vibration) thus costs no
@@ -358,8 +405,10 @@ def grow_corners(
     corners found and None.
     """
     idx = np.asarray(lattice_idx, dtype=np.int64).reshape(-1, 2)
-    points = corner_and_quadrant_points(idx)
-    found = refine(idx, np.asarray(first_px, dtype=np.float64).reshape(-1, 5, 2), first_shift_frac)
+    points = corner_and_quadrant_points(idx, offsets)
+    found = refine(
+        idx, np.asarray(first_px, dtype=np.float64).reshape(-1, 5, 2), first_shift_frac, offsets
+    )
     homography = None
     for _ in range(rounds):
         homography = fit_lattice_homography(
@@ -375,7 +424,9 @@ def grow_corners(
         predicted = camera.distort_normalized(
             apply_homography(homography.H_normalized_lattice, points)
         ).reshape(-1, 5, 2)
-        added = refine(idx[todo], predicted[todo], later_shift_frac)
+        added = refine(
+            idx[todo], predicted[todo], later_shift_frac, None if offsets is None else offsets[todo]
+        )
         if len(added.lattice) == 0:
             break
         found = found.concat(added)

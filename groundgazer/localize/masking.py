@@ -7,8 +7,10 @@ X-corner any more where a quadrant test point or the cornerSubPix window lands
 on its modules or on the white sheet it is printed on.  The paper masks its QR
 codes; here they are found before anything is known about the frame, by what
 a marker is made of: **ink**, dark in the blue channel, where both floor
-colours are bright (blue squares are dark only in red).  The local maximum of
-blue normalises light falling off, vignetting and the robot's shadow.  The
+colours are bright (blue squares are dark only in red), and grey (not blue-ish:
+a blue square in the robot's shadow is darker in blue too, but stays far
+bluer than red).  The local maximum of blue normalises light falling off and
+vignetting.  The
 ink, grown by the quiet zone and a margin, is the marker's sheet; the lattice
 ignores its gradients and no corner within reach of it is used.  Dark
 objects on the floor (shoes, cables) are masked the same way.
@@ -25,8 +27,9 @@ from groundgazer.cvcompat import points2
 from groundgazer.localize.regions import FloorWindow
 
 INK_FRACTION = 0.45  # blue below this fraction of the local maximum: ink (blue squares ~0.75)
-LOCAL_MAX_M = 0.12  # neighbourhood of the local maximum (the white of a nearby square)
+LOCAL_MAX_M = 0.025  # the white paper around a module (shadow, glare and vignetting are smoother)
 MIN_INK_PX = 6  # fewer ink pixels than this: noise, no mask
+INK_BLUE_RED = 2.0  # ink and dark objects are grey (blue ~ red); blue squares have blue ~ 4 red
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,11 @@ def marker_mask(
     blue = np.ascontiguousarray(window_bgr[..., 0])
     k = max(3, int(round(LOCAL_MAX_M / m_per_px)) | 1)
     local_max = cv2.dilate(blue, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-    ink = (blue.astype(np.float32) < INK_FRACTION * local_max.astype(np.float32)) & valid
+    b = blue.astype(np.float32)
+    red = window_bgr[..., 2].astype(np.float32)
+    # dark in blue (both floor colours are bright there) and not blue-ish: a blue square in the
+    # robot's shadow is dark-ish in blue too, but stays four times brighter in blue than in red
+    ink = (b < INK_FRACTION * local_max.astype(np.float32)) & (b < INK_BLUE_RED * red + 8.0) & valid
     if int(ink.sum()) < MIN_INK_PX:
         return None
     r = max(1, int(np.ceil(grow_m / m_per_px)))

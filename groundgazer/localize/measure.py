@@ -17,6 +17,7 @@ from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import (
+    QUADRANT_OFFSET,
     LatticeHomography,
     RefinedCorners,
     corner_and_quadrant_points,
@@ -48,6 +49,8 @@ from groundgazer.rig import Rig
 NO_FLOOR, NO_LATTICE, NO_LASER = PoseReason.NO_FLOOR, PoseReason.NO_LATTICE, PoseReason.NO_LASER
 
 CORNER_REACH_SQUARES = 0.24  # a corner's test points and window, from its centre
+NEAR_QUADRANT_OFFSET = 0.08  # test points of a corner next to a sheet (0.11 squares out) ...
+NEAR_CORNER_REACH_SQUARES = 0.13  # ... and what they and the window reach
 
 LASER_SIGMA_M = (
     0.0012  # typical laser line sigma on the floor (only sets smoothing and centroid windows)
@@ -341,14 +344,19 @@ def _corners_and_homography(
     lattice_idx = estimate.corners_within(radius)
     robot = estimate.robot_from_lattice(lattice_idx)
     clear = _clear_of_laser(robot, rig, config)
+    offsets = np.full(len(lattice_idx), QUADRANT_OFFSET)
     if sheets is not None:
-        # the quadrant test points lie 0.21 squares from the corner; the window stays inside
-        reach_px = CORNER_REACH_SQUARES * square_m / config.lattice_m_per_px
-        clear &= sheets.clear(window.window_from_robot(robot), reach_px)
-    lattice_idx = lattice_idx[clear]
+        # A corner whose test points (0.21 squares out) could reach a marker's sheet is tested
+        # closer in (0.11 squares out); one that even those would reach is not used.
+        per_square = square_m / config.lattice_m_per_px
+        at = window.window_from_robot(robot)
+        near = ~sheets.clear(at, CORNER_REACH_SQUARES * per_square)
+        clear &= sheets.clear(at, NEAR_CORNER_REACH_SQUARES * per_square)
+        offsets[near] = NEAR_QUADRANT_OFFSET
+    lattice_idx, offsets = lattice_idx[clear], offsets[clear]
     if len(lattice_idx) < config.min_corners:
         return None, None
-    points = corner_and_quadrant_points(lattice_idx)
+    points = corner_and_quadrant_points(lattice_idx, offsets)
     coarse_px = rig.pixels_from_robot(estimate.robot_from_lattice(points)).reshape(-1, 5, 2)
 
     refine = refiner(
@@ -366,6 +374,7 @@ def _corners_and_homography(
         min_corners=config.min_corners,
         outlier_px=config.corner_outlier_px,
         first_shift_frac=config.corner_max_shift_frac,
+        offsets=offsets,
     )
     return corners, homography
 

@@ -173,7 +173,7 @@ def detect_squares(
     corners, homography = grow_corners(
         lattice_idx,
         coarse,
-        lambda idx, px5, shift: refine(px5, idx, shift, min_contrast),
+        lambda idx, px5, shift, _offsets: refine(px5, idx, shift, min_contrast),
         camera,
         min_corners=min_corners,
         outlier_px=outlier_px,
