@@ -535,6 +535,19 @@ class PushSource(FrameSource):
             self._queue.put_nowait(None)
 
 
+MAX_CAMERA_INDEX = 9999  # OpenCV's device numbers are small; a larger one overflows its int
+
+
+def camera_index(spec: str) -> int:
+    """N of ``camera:N`` (0 <= N <= MAX_CAMERA_INDEX); SourceError with the reason otherwise."""
+    number = spec.partition(":")[2].strip()
+    if not (number.isascii() and number.isdecimal()) or len(number) > 4:
+        raise SourceError(
+            f"{spec[:40]}: expected camera:N with N a camera number (0..{MAX_CAMERA_INDEX})"
+        )
+    return int(number)
+
+
 def open_source(
     spec: str,
     *,
@@ -566,10 +579,7 @@ def open_source(
             overrides=sim_overrides,
         )
     if spec.startswith("camera:"):
-        number = spec.partition(":")[2]
-        if not number.isdigit():
-            raise SourceError(f"{spec}: expected camera:N with N a camera number")
-        return CameraSource(int(number), on_event=on_event)
+        return CameraSource(camera_index(spec), on_event=on_event)
     if spec == "push":
         return PushSource()
     path = Path(spec).expanduser()

@@ -26,8 +26,10 @@ from sqlmodel import Session
 
 from groundgazer import __version__
 from groundgazer.errors import GroundGazerError
-from server import crud
+from server import crud, errors
 from server.db import create_db_engine, init_db
+from server.errors import SafeJSONResponse
+from server.http_methods import MethodsMiddleware
 from server.live import LiveHub
 from server.models import RunCreate
 from server.routes import frames, health, labels, live, pages, poses, push, runs, scores
@@ -125,12 +127,15 @@ def create_app(
         description="Millimetre planar reference localization: runs, live poses, pose history, frames.",
         lifespan=_make_lifespan(localizer_factory, source_factory),
         dependencies=[Depends(require_token_for_writes)],
+        default_response_class=SafeJSONResponse,
     )
     app.state.settings = settings
+    errors.install(app)
+    app.add_middleware(MethodsMiddleware)
 
     @app.exception_handler(GroundGazerError)
     async def _user_error(_request: Request, exc: GroundGazerError) -> JSONResponse:
-        return JSONResponse(status_code=400, content={"detail": str(exc)})
+        return SafeJSONResponse(status_code=400, content={"detail": str(exc)})
 
     for router in ROUTERS:
         app.include_router(router)

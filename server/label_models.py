@@ -32,8 +32,14 @@ from sqlmodel import Field, Session, SQLModel, col, func, select
 from labeler.geometry import LabelPose
 from labeler.records import LabelRecord
 from server.models import FrameRecord, utc_now
-
-ANNOTATOR_MAX = 100
+from server.ownership import ANNOTATOR_MAX, ANNOTATOR_PATTERN
+from server.params import (
+    MAX_DB_INT,
+    BoundedInt,
+    PixelCoordinate,
+    RequestModel,
+    WorldCoordinate,
+)
 
 
 class LabelStatus(StrEnum):
@@ -52,11 +58,12 @@ class VersionConflict(Exception):
 
 # --- API models -----------------------------------------------------------------------------------
 
-Pixel = Annotated[list[float], Field(min_length=2, max_length=2)]
-WorldPoint = Annotated[list[float], Field(min_length=2, max_length=2)]
+# Bounded, finite numbers (server.params): a click or a world point beyond them is a 422.
+Pixel = Annotated[list[PixelCoordinate], Field(min_length=2, max_length=2)]
+WorldPoint = Annotated[list[WorldCoordinate], Field(min_length=2, max_length=2)]
 
 
-class LabelCreate(SQLModel):
+class LabelCreate(RequestModel):
     """Body of ``POST /api/runs/{id}/frames/{frame}/labels`` (and of ``PUT /api/labels/{id}``).
 
     ``crosshair_px`` P5 and ``corners_px`` P1, P2, P3 in raw-frame pixels.
@@ -69,12 +76,12 @@ class LabelCreate(SQLModel):
 
     crosshair_px: Pixel
     corners_px: Annotated[list[Pixel], Field(min_length=3, max_length=3)]
-    annotator: str = Field(default="", max_length=ANNOTATOR_MAX)
+    annotator: str = Field(min_length=1, max_length=ANNOTATOR_MAX, regex=ANNOTATOR_PATTERN)
     view: str = Field(default="raw", max_length=20)
-    zoom: float | None = None
-    square: Annotated[list[int], Field(min_length=2, max_length=2)] | None = None
+    zoom: float | None = Field(default=None, gt=0, le=1e6)
+    square: Annotated[list[BoundedInt], Field(min_length=2, max_length=2)] | None = None
     corners_world_m: Annotated[list[WorldPoint], Field(min_length=3, max_length=3)] | None = None
-    expected_version: int | None = None
+    expected_version: int | None = Field(default=None, ge=1, le=MAX_DB_INT)
 
     @field_validator("annotator")
     @classmethod

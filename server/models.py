@@ -21,6 +21,8 @@ from enum import StrEnum
 from sqlalchemy import Index
 from sqlmodel import Field, SQLModel
 
+from server.params import RequestModel
+
 
 def utc_now() -> datetime:
     return datetime.now(UTC)
@@ -44,7 +46,7 @@ class RunBase(SQLModel):
     source: str = Field(max_length=2000)
 
 
-class RunCreate(SQLModel):
+class RunCreate(RequestModel):
     """Body of ``POST /api/runs``.  ``source``: ``sim`` | ``sim:PRESET`` | ``camera:N`` | ``push`` |
     a video file | an image folder.  ``rig`` / ``floor``: paths on the server (not needed for sim)."""
 

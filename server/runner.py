@@ -20,13 +20,15 @@ Everything runs off the event loop; methods may be called from any thread.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 import shutil
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 from sqlalchemy import Engine
 from sqlmodel import Session
@@ -74,6 +76,10 @@ def _tupled(overrides: dict) -> dict:
     }
 
 
+class RunLimitReached(Exception):
+    """``Settings.max_active_runs`` runs are active: a new one must wait (HTTP 429)."""
+
+
 class RunManager:
     """All runs of one server; see the module docstring."""
 
@@ -94,6 +100,7 @@ class RunManager:
         self.recorder = Recorder(engine, flush_interval_s=settings.pose_flush_interval_s)
         self._lock = threading.RLock()
         self._active: dict[int, ActiveRun] = {}
+        self._starting = 0  # runs being started (they count against max_active_runs)
         self.broadcaster = Broadcaster(hub)
         hub.newest_run = self.newest_running_id
         self._rig_floor_cache: dict[int, tuple[Rig, FloorMap]] = {}
@@ -126,8 +133,30 @@ class RunManager:
         """Check the inputs, open the source, store the run and start its threads.
 
         Raises InputError / SourceError / RigError / FloorMapError (GroundGazerError) with the
-        reason when something is wrong; nothing is stored then.
+        reason when something is wrong, RunLimitReached when ``Settings.max_active_runs`` runs
+        are active; nothing is stored then.
         """
+        with self._run_slot():
+            return self._start_run(request)
+
+    @contextlib.contextmanager
+    def _run_slot(self) -> Iterator[None]:
+        """Hold one of ``max_active_runs`` places while a run starts (RunLimitReached if none)."""
+        limit = self.settings.max_active_runs
+        with self._lock:
+            if len(self._active) + self._starting >= limit:
+                raise RunLimitReached(
+                    f"{len(self._active)} runs are active and the limit is {limit} "
+                    "(GG_MAX_ACTIVE_RUNS): stop one first"
+                )
+            self._starting += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._starting -= 1
+
+    def _start_run(self, request: RunCreate) -> Run:
         spec = request.source.strip()
         source = self._open_source(spec)
         try:
@@ -212,8 +241,10 @@ class RunManager:
             )
         except GroundGazerError:
             raise
-        except (ValueError, OSError) as exc:
-            raise SourceError(f"{spec}: cannot open: {exc}") from exc
+        except (ValueError, OSError, OverflowError, cv2.error) as exc:
+            # whatever the spec was, opening it failed: the user's input, a 400 with the reason
+            log.warning("source %r: cannot open: %s", spec[:200], exc)
+            raise SourceError(f"{spec[:200]}: cannot open: {exc}") from exc
 
     def _resolve_rig_and_floor(
         self, request: RunCreate, source: FrameSource

@@ -40,6 +40,14 @@ class Settings(BaseSettings):
     # When set, paths given as sources / rig / floor must lie inside one of these folders.
     allowed_roots: list[Path] | None = None
     max_upload_bytes: int = Field(default=8 * 1024 * 1024, gt=0)
+    # Hardening (docs/server.md, "Security"): binding beyond loopback without a token needs
+    # ``insecure``; browsers may change state only from the server's own origin or one listed
+    # in ``allowed_origins``; at most ``max_active_runs`` run at once (429 beyond); a frame may
+    # have at most ``max_frame_pixels`` pixels (and a pushed one at most 4x its run's camera).
+    insecure: bool = False
+    allowed_origins: list[str] = Field(default_factory=list)
+    max_active_runs: int = Field(default=4, ge=1, le=1000)
+    max_frame_pixels: int = Field(default=50_000_000, ge=1)
 
     # Recording
     keep_every_n_frames: int = Field(default=10, ge=1)

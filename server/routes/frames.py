@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 
 import cv2
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query, Request, status
+from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse, Response
 
 from groundgazer.errors import RigError
@@ -20,7 +20,9 @@ from groundgazer.rig import Rig
 from groundgazer.views import ViewMap
 from server import crud
 from server.deps import ManagerDep, SessionDep, SettingsDep
+from server.errors import file_responses
 from server.models import FrameRecordPublic, FramesPublic
+from server.params import FrameNumber, Offset, RunId, limit_query
 from server.routes.runs import get_run_or_404
 
 router = APIRouter(prefix="/api/runs", tags=["frames"])
@@ -65,10 +67,10 @@ def frame_url(run_id: int, frame: int) -> str:
 
 @router.get("/{run_id}/frames", response_model=FramesPublic)
 def list_frames(
-    run_id: int,
+    run_id: RunId,
     session: SessionDep,
-    limit: Annotated[int, Query(ge=1, le=100_000)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, limit_query(100_000)] = 1000,
+    offset: Offset = 0,
 ) -> FramesPublic:
     """The run's kept frames (first, every Nth, the anchoring frame, the first of each lost streak)."""
     get_run_or_404(session, run_id)
@@ -90,11 +92,11 @@ def list_frames(
 @router.get(
     "/{run_id}/frames/{frame}.jpg",
     response_class=Response,
-    responses={200: {"content": {"image/jpeg": {}}}},
+    responses=file_responses("image/jpeg", 400),
 )
 def get_frame(
-    run_id: int,
-    frame: int,
+    run_id: RunId,
+    frame: FrameNumber,
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
@@ -123,10 +125,10 @@ def get_frame(
             status.HTTP_404_NOT_FOUND, detail=f"run {run_id} has no rig.yaml; only view=raw"
         )
     image = cv2.imdecode(np.fromfile(path, dtype=np.uint8), cv2.IMREAD_COLOR)
-    if image is None:
+    if image is None:  # damaged on disk: as good as missing (the raw view still serves the bytes)
         raise HTTPException(
-            status.HTTP_500_INTERNAL_SERVER_ERROR,
-            detail=f"frame {frame}: stored file does not decode",
+            status.HTTP_404_NOT_FOUND,
+            detail=f"frame {frame} of run {run_id}: its stored file does not decode",
         )
     try:
         view_map = view_cache(request).get(run_id, view, rig_floor[0])

@@ -16,9 +16,9 @@ from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, Header, HTTPException, Query, status
-from fastapi.responses import JSONResponse, StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from pydantic import Field
-from sqlmodel import Session, SQLModel
+from sqlmodel import Session
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import wrap_deg
@@ -35,6 +35,8 @@ from labeler import (
 )
 from server import crud
 from server.deps import ManagerDep, SessionDep
+from server.errors import SafeJSONResponse as JSONResponse  # non-finite floats -> null, never a 500
+from server.errors import error_responses, file_responses
 from server.label_models import (
     Label,
     LabelCreate,
@@ -50,6 +52,8 @@ from server.label_models import (
     save_label,
 )
 from server.models import FrameRecord, PoseRow
+from server.ownership import AnnotatorQuery, require_label_owner
+from server.params import FrameNumber, LabelId, PixelCoordinate, RequestModel, RunId
 from server.routes.runs import get_run_or_404
 from server.security import RequireToken
 
@@ -241,10 +245,15 @@ def _store(
 # --- labels ---------------------------------------------------------------------------------------
 
 
-@router.post("/runs/{run_id}/frames/{frame}/labels", status_code=201, dependencies=[RequireToken])
+@router.post(
+    "/runs/{run_id}/frames/{frame}/labels",
+    status_code=201,
+    dependencies=[RequireToken],
+    responses=error_responses(400, 409),
+)
 def create_label(
-    run_id: int,
-    frame: int,
+    run_id: RunId,
+    frame: FrameNumber,
     body: LabelCreate,
     session: SessionDep,
     manager: ManagerDep,
@@ -281,12 +290,12 @@ def require_active(label: Label) -> None:
 
 
 @router.get("/labels/{label_id}", response_model=LabelPublic)
-def read_label(label_id: int, session: SessionDep):
+def read_label(label_id: LabelId, session: SessionDep):
     return get_label_or_404(session, label_id).to_public()
 
 
 @router.get("/labels/{label_id}/history", response_model=LabelsPublic)
-def label_history(label_id: int, session: SessionDep):
+def label_history(label_id: LabelId, session: SessionDep):
     """Every version of this label's annotator on its frame, oldest first (superseded and deleted too)."""
     label = get_label_or_404(session, label_id)
     rows = list_labels(
@@ -295,16 +304,20 @@ def label_history(label_id: int, session: SessionDep):
     return LabelsPublic(data=[r.to_public() for r in rows], count=len(rows))
 
 
-@router.put("/labels/{label_id}", dependencies=[RequireToken])
+@router.put(
+    "/labels/{label_id}", dependencies=[RequireToken], responses=error_responses(400, 403, 409)
+)
 def edit_label(
-    label_id: int,
+    label_id: LabelId,
     body: LabelCreate,
     session: SessionDep,
     manager: ManagerDep,
     if_match: Annotated[str | None, Header()] = None,
 ):
-    """Replace an active label with new clicks: a new row supersedes it (200); a stale id or version is a 409."""
+    """Replace an active label with new clicks: a new row supersedes it (200); only its annotator
+    may (``annotator`` in the body, 403 otherwise); a stale id or version is a 409."""
     label = get_label_or_404(session, label_id)
+    require_label_owner(label, body.annotator)
     require_active(label)
     expected = (
         body.expected_version if body.expected_version is not None else parse_if_match(if_match)
@@ -314,12 +327,6 @@ def edit_label(
             status.HTTP_409_CONFLICT,
             detail=f"label {label.id} is version {label.version}, not {expected}: reload",
         )
-    if body.annotator and body.annotator != label.annotator:
-        raise HTTPException(
-            status.HTTP_403_FORBIDDEN,
-            detail=f"label {label.id} is {label.annotator!r}'s: submit your own label instead",
-        )
-    body = body.model_copy(update={"annotator": label.annotator})
     record = kept_frame_or_404(session, label.run_id, label.frame)
     return _store(
         session,
@@ -332,12 +339,22 @@ def edit_label(
     )
 
 
-@router.delete("/labels/{label_id}", response_model=LabelPublic, dependencies=[RequireToken])
+@router.delete(
+    "/labels/{label_id}",
+    response_model=LabelPublic,
+    dependencies=[RequireToken],
+    responses=error_responses(400, 403, 409),
+)
 def remove_label(
-    label_id: int, session: SessionDep, if_match: Annotated[str | None, Header()] = None
+    label_id: LabelId,
+    annotator: AnnotatorQuery,
+    session: SessionDep,
+    if_match: Annotated[str | None, Header()] = None,
 ):
-    """Mark a label deleted (it stays in the history); a stale version is a 409."""
+    """Mark a label deleted (it stays in the history); only its annotator may (``?annotator=``,
+    403 otherwise); a stale version is a 409."""
     label = get_label_or_404(session, label_id)
+    require_label_owner(label, annotator)
     require_active(label)
     expected = parse_if_match(if_match)
     if expected is not None and expected != label.version:
@@ -350,7 +367,7 @@ def remove_label(
 
 @router.get("/runs/{run_id}/labels", response_model=LabelsPublic)
 def run_labels(
-    run_id: int,
+    run_id: RunId,
     session: SessionDep,
     annotator: str | None = None,
     history: Annotated[bool, Query(description="include superseded and deleted labels")] = False,
@@ -361,14 +378,16 @@ def run_labels(
 
 
 @router.get("/runs/{run_id}/frames/{frame}/labels", response_model=LabelsPublic)
-def frame_labels(run_id: int, frame: int, session: SessionDep, history: bool = False):
+def frame_labels(run_id: RunId, frame: FrameNumber, session: SessionDep, history: bool = False):
     get_run_or_404(session, run_id)
     rows = list_labels(session, run_id=run_id, frame=frame, history=history)
     return LabelsPublic(data=[r.to_public() for r in rows], count=len(rows))
 
 
-@router.get("/runs/{run_id}/labels.csv")
-def run_labels_csv(run_id: int, session: SessionDep, history: bool = False):
+@router.get(
+    "/runs/{run_id}/labels.csv", response_class=Response, responses=file_responses("text/csv")
+)
+def run_labels_csv(run_id: RunId, session: SessionDep, history: bool = False):
     """Active labels (``history=true``: every version) as CSV: metres, degrees, clicks in raw pixels."""
     get_run_or_404(session, run_id)
     lines = labels_csv_lines(list_labels(session, run_id=run_id, history=history))
@@ -381,7 +400,7 @@ def run_labels_csv(run_id: int, session: SessionDep, history: bool = False):
 
 @router.get("/runs/{run_id}/agreement")
 def run_agreement(
-    run_id: int, session: SessionDep, worst: Annotated[int, Query(ge=0, le=10000)] = 50
+    run_id: RunId, session: SessionDep, worst: Annotated[int, Query(ge=0, le=10000)] = 50
 ):
     """Agreement between annotators: pairwise differences (mean, 95th, max) and the frames that differ most."""
     get_run_or_404(session, run_id)
@@ -406,7 +425,7 @@ def _parse_skip(skip: str) -> set[int]:
 
 @router.get("/runs/{run_id}/labeling/next")
 def labeling_next(
-    run_id: int,
+    run_id: RunId,
     session: SessionDep,
     manager: ManagerDep,
     annotator: Annotated[str, Query(max_length=100)] = "",
@@ -433,7 +452,7 @@ def labeling_next(
 
 
 @router.get("/runs/{run_id}/labeling/frames/{frame}")
-def labeling_frame(run_id: int, frame: int, session: SessionDep, manager: ManagerDep):
+def labeling_frame(run_id: RunId, frame: FrameNumber, session: SessionDep, manager: ManagerDep):
     """One kept frame for the labeler: time, image URL, views and sizes, its active labels."""
     get_run_or_404(session, run_id)
     record = kept_frame_or_404(session, run_id, frame)
@@ -463,9 +482,10 @@ def _frame_info(session: Session, manager, run_id: int, frame: int | None) -> di
 # --- view <-> raw pixels --------------------------------------------------------------------------------
 
 
-class PointsIn(SQLModel):
+class PointsIn(RequestModel):
     points: Annotated[
-        list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(max_length=10000)
+        list[Annotated[list[PixelCoordinate], Field(min_length=2, max_length=2)]],
+        Field(max_length=10000),
     ]
 
 
@@ -493,13 +513,23 @@ def _convert(
     }
 
 
-@router.post("/runs/{run_id}/views/{view}/to-raw", dependencies=[RequireToken])
-def view_to_raw(run_id: int, view: str, body: PointsIn, session: SessionDep, manager: ManagerDep):
+@router.post(
+    "/runs/{run_id}/views/{view}/to-raw",
+    dependencies=[RequireToken],
+    responses=error_responses(409),
+)
+def view_to_raw(run_id: RunId, view: str, body: PointsIn, session: SessionDep, manager: ManagerDep):
     """View pixels -> raw-frame pixels (exact, through the run's rig); null where the view shows no camera pixel."""
     return _convert(run_id, view, body, session, manager, to_raw=True)
 
 
-@router.post("/runs/{run_id}/views/{view}/from-raw", dependencies=[RequireToken])
-def view_from_raw(run_id: int, view: str, body: PointsIn, session: SessionDep, manager: ManagerDep):
+@router.post(
+    "/runs/{run_id}/views/{view}/from-raw",
+    dependencies=[RequireToken],
+    responses=error_responses(409),
+)
+def view_from_raw(
+    run_id: RunId, view: str, body: PointsIn, session: SessionDep, manager: ManagerDep
+):
     """Raw-frame pixels -> view pixels (to draw stored clicks over another view)."""
     return _convert(run_id, view, body, session, manager, to_raw=False)

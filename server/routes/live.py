@@ -13,14 +13,18 @@ from sqlmodel import Session
 
 from server import crud
 from server.deps import ManagerDep, SessionDep, SettingsDep
+from server.errors import file_responses
 from server.messages import RunMessage
+from server.params import MAX_DB_INT, RunId
 from server.routes.runs import get_run_or_404
 
 router = APIRouter(tags=["live"])
 
 
 @router.websocket("/ws/poses")
-async def pose_stream(websocket: WebSocket, run: Annotated[int | None, Query()] = None) -> None:
+async def pose_stream(
+    websocket: WebSocket, run: Annotated[int | None, Query(ge=1, le=MAX_DB_INT)] = None
+) -> None:
     """One JSON message per pose (the CSV fields + ``run_id``, ``type`` 'pose'), plus 'run',
     'reanchor' and 'event' messages (see ``server.messages``).  Without ``run``: the newest running run.
     The first message is the run's current state (type 'run') when the run is known."""
@@ -72,10 +76,10 @@ async def _drain_incoming(websocket: WebSocket) -> None:
 @router.get(
     "/api/runs/{run_id}/live.jpg",
     response_class=Response,
-    responses={200: {"content": {"image/jpeg": {}}}},
+    responses=file_responses("image/jpeg"),
 )
 def live_jpeg(
-    run_id: int, session: SessionDep, settings: SettingsDep, manager: ManagerDep
+    run_id: RunId, session: SessionDep, settings: SettingsDep, manager: ManagerDep
 ) -> Response:
     """The newest frame with the detection overlay (encoded at most ``GG_LIVE_JPEG_MAX_HZ`` times a second).
     For a run that is not active: its newest kept frame."""

@@ -14,6 +14,7 @@ from fastapi.responses import FileResponse, HTMLResponse
 
 from groundgazer.floor import floor_to_dict
 from server.deps import ManagerDep, SessionDep, SettingsDep
+from server.params import RunId
 from server.routes.runs import get_run_or_404
 from server.viser import ViserHandle
 
@@ -47,7 +48,7 @@ for _route, _file in PAGES.items():
 
 
 @router.get("/api/runs/{run_id}/floor", tags=["runs"])
-def run_floor(run_id: int, session: SessionDep, manager: ManagerDep) -> dict:
+def run_floor(run_id: RunId, session: SessionDep, manager: ManagerDep) -> dict:
     """The floor map the run used: ``square_size_m``, ``columns``, ``rows``, ``even_color``,
     ``markers`` (payload, kind, square, up_deg, size_m?), and ``size_m`` [width, height]."""
     get_run_or_404(session, run_id)

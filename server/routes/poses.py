@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Sequence
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, status
 from fastapi.responses import StreamingResponse
 from sqlalchemy import Engine
 from sqlmodel import Session
@@ -19,14 +19,16 @@ from sqlmodel import Session
 from server import crud
 from server.crud import PoseQuery
 from server.deps import SessionDep
+from server.errors import error_responses, file_responses
 from server.models import PosesPublic
+from server.params import Offset, RunId, TimeBound, limit_query
 from server.pose_text import CSV_HEADER, TUM_HEADER, csv_lines, poses_json, tum_text
 from server.routes.runs import get_run_or_404
 
 router = APIRouter(prefix="/api/runs", tags=["poses"])
 
-StartQuery = Annotated[float | None, Query(description="first t (seconds), inclusive")]
-EndQuery = Annotated[float | None, Query(description="last t (seconds), inclusive")]
+StartQuery = TimeBound  # first t (seconds), inclusive
+EndQuery = TimeBound  # last t (seconds), inclusive
 
 
 def _query_or_400(**fields) -> PoseQuery:
@@ -37,17 +39,17 @@ def _query_or_400(**fields) -> PoseQuery:
 
 
 def pose_page(
-    run_id: int,
+    run_id: RunId,
     start: StartQuery = None,
     end: EndQuery = None,
-    limit: Annotated[int, Query(ge=0, le=crud.MAX_POSE_LIMIT)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, limit_query(crud.MAX_POSE_LIMIT, minimum=0)] = 1000,
+    offset: Offset = 0,
 ) -> PoseQuery:
     """The ``PoseQuery`` of a page request (400 for an unusable time range)."""
     return _query_or_400(run_id=run_id, start=start, end=end, limit=limit, offset=offset)
 
 
-def pose_range(run_id: int, start: StartQuery = None, end: EndQuery = None) -> PoseQuery:
+def pose_range(run_id: RunId, start: StartQuery = None, end: EndQuery = None) -> PoseQuery:
     """The ``PoseQuery`` of an export request: a time range, no page."""
     return _query_or_400(run_id=run_id, start=start, end=end)
 
@@ -56,8 +58,8 @@ PageDep = Annotated[PoseQuery, Depends(pose_page)]
 RangeDep = Annotated[PoseQuery, Depends(pose_range)]
 
 
-@router.get("/{run_id}/poses", response_model=PosesPublic)
-def list_poses(run_id: int, query: PageDep, session: SessionDep) -> Response:
+@router.get("/{run_id}/poses", response_model=PosesPublic, responses=error_responses(400))
+def list_poses(run_id: RunId, query: PageDep, session: SessionDep) -> Response:
     """Poses with ``start <= t <= end`` in time order (one per frame, also frames without a pose);
     ``count`` is the number of matching poses in all."""
     get_run_or_404(session, run_id)
@@ -84,9 +86,11 @@ def export_chunks(
             yield render(rows)
 
 
-@router.get("/{run_id}/poses.csv")
+@router.get(
+    "/{run_id}/poses.csv", response_class=Response, responses=file_responses("text/csv", 400)
+)
 def export_csv(
-    run_id: int, query: RangeDep, request: Request, session: SessionDep
+    run_id: RunId, query: RangeDep, request: Request, session: SessionDep
 ) -> StreamingResponse:
     """The run's poses in the groundgazer CSV format (one row per frame), streamed."""
     get_run_or_404(session, run_id)
@@ -97,9 +101,11 @@ def export_csv(
     )
 
 
-@router.get("/{run_id}/poses.tum")
+@router.get(
+    "/{run_id}/poses.tum", response_class=Response, responses=file_responses("text/plain", 400)
+)
 def export_tum(
-    run_id: int, query: RangeDep, request: Request, session: SessionDep
+    run_id: RunId, query: RangeDep, request: Request, session: SessionDep
 ) -> StreamingResponse:
     """The run's poses as a TUM trajectory (``t x y z qx qy qz qw``; frames with a pose only), streamed."""
     get_run_or_404(session, run_id)

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import asyncio
 import json
-from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Request, WebSocket, WebSocketDisconnect, status
+from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect, status
 from starlette.datastructures import UploadFile
 
 from groundgazer.sources import decode_image
 from server.deps import ManagerDep, SettingsDep
+from server.errors import error_responses
+from server.params import FrameTime, RunId
 from server.security import (
     RequireToken,
     check_image_bytes,
@@ -53,14 +54,17 @@ async def _body_image(request: Request, limit: int) -> bytes:
 
 
 @router.post(
-    "/api/push/{run_id}/frames", status_code=status.HTTP_202_ACCEPTED, dependencies=[RequireToken]
+    "/api/push/{run_id}/frames",
+    status_code=status.HTTP_202_ACCEPTED,
+    dependencies=[RequireToken],
+    responses=error_responses(400, 413),
 )
 async def push_frame(
-    run_id: int,
+    run_id: RunId,
     request: Request,
     settings: SettingsDep,
     manager: ManagerDep,
-    t: Annotated[float | None, Query(description="frame time in seconds")] = None,
+    t: FrameTime = None,
 ) -> dict:
     """Queue one frame for the run's localizer: ``{"frame": index, "dropped": frames dropped so far}``."""
     data = await _body_image(request, settings.max_upload_bytes)
@@ -77,7 +81,7 @@ async def push_frame(
 
 @router.websocket("/ws/push/{run_id}")
 async def push_stream(
-    websocket: WebSocket, run_id: int, settings: SettingsDep, manager: ManagerDep
+    websocket: WebSocket, run_id: RunId, settings: SettingsDep, manager: ManagerDep
 ) -> None:
     """Binary messages are frames for run ``run_id`` (source ``push``)."""
     reason = websocket_token_error(websocket, settings)

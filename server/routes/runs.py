@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 
 from server import crud
 from server.deps import ManagerDep, SessionDep
+from server.errors import error_responses
 from server.models import (
     LiveStats,
     Run,
@@ -18,7 +19,8 @@ from server.models import (
     RunsPublic,
     RunStatus,
 )
-from server.runner import RunManager
+from server.params import Offset, RunId, limit_query
+from server.runner import RunLimitReached, RunManager
 from server.security import RequireToken
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -50,8 +52,8 @@ def list_runs(
     session: SessionDep,
     manager: ManagerDep,
     status_: Annotated[RunStatus | None, Query(alias="status")] = None,
-    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, limit_query(1000)] = 100,
+    offset: Offset = 0,
 ) -> RunsPublic:
     """Runs, newest first."""
     runs, count = crud.list_runs(session, status=status_, limit=limit, offset=offset)
@@ -59,23 +61,33 @@ def list_runs(
 
 
 @router.post(
-    "", response_model=RunPublic, status_code=status.HTTP_201_CREATED, dependencies=[RequireToken]
+    "",
+    response_model=RunPublic,
+    status_code=status.HTTP_201_CREATED,
+    dependencies=[RequireToken],
+    responses=error_responses(400, 429),
 )
 def start_run(request: RunCreate, manager: ManagerDep) -> RunPublic:
     """Start a run on ``source`` (sim | sim:PRESET | camera:N | push | video file | image folder).
-    400 with the reason when the source, rig or floor cannot be used."""
-    run = manager.start_run(request)
+    400 with the reason when the source, rig or floor cannot be used; 429 when
+    ``GG_MAX_ACTIVE_RUNS`` runs are active."""
+    try:
+        run = manager.start_run(request)
+    except RunLimitReached as exc:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS, detail=str(exc), headers={"Retry-After": "10"}
+        ) from None
     return run_public(run, manager)
 
 
 @router.get("/{run_id}", response_model=RunPublic)
-def get_run(run_id: int, session: SessionDep, manager: ManagerDep) -> RunPublic:
+def get_run(run_id: RunId, session: SessionDep, manager: ManagerDep) -> RunPublic:
     """One run; ``live`` holds frames/s, localizer latency and drops while it runs."""
     return run_public(get_run_or_404(session, run_id), manager)
 
 
 @router.get("/{run_id}/stats", response_model=LiveStats)
-def get_stats(run_id: int, session: SessionDep, manager: ManagerDep) -> LiveStats:
+def get_stats(run_id: RunId, session: SessionDep, manager: ManagerDep) -> LiveStats:
     """Live stats of an active run (404 when it is not running here)."""
     get_run_or_404(session, run_id)
     stats = manager.stats(run_id)
@@ -85,7 +97,7 @@ def get_stats(run_id: int, session: SessionDep, manager: ManagerDep) -> LiveStat
 
 
 @router.post("/{run_id}/stop", response_model=RunPublic, dependencies=[RequireToken])
-def stop_run(run_id: int, session: SessionDep, manager: ManagerDep) -> RunPublic:
+def stop_run(run_id: RunId, session: SessionDep, manager: ManagerDep) -> RunPublic:
     """Stop a run; returns once its last poses are stored.  Stopping an ended run changes nothing."""
     get_run_or_404(session, run_id)
     run = manager.stop_run(run_id)
@@ -95,7 +107,7 @@ def stop_run(run_id: int, session: SessionDep, manager: ManagerDep) -> RunPublic
 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, dependencies=[RequireToken])
-def delete_run(run_id: int, session: SessionDep, manager: ManagerDep) -> Response:
+def delete_run(run_id: RunId, session: SessionDep, manager: ManagerDep) -> Response:
     """Stop the run if needed, delete its poses, frames, events, labels and files."""
     get_run_or_404(session, run_id)
     session.close()
@@ -105,10 +117,10 @@ def delete_run(run_id: int, session: SessionDep, manager: ManagerDep) -> Respons
 
 @router.get("/{run_id}/events", response_model=RunEventsPublic)
 def list_events(
-    run_id: int,
+    run_id: RunId,
     session: SessionDep,
-    limit: Annotated[int, Query(ge=1, le=10000)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, limit_query(10000)] = 1000,
+    offset: Offset = 0,
 ) -> RunEventsPublic:
     """What happened to a run: started, camera disconnects, re-anchoring, its end."""
     get_run_or_404(session, run_id)

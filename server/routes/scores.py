@@ -30,8 +30,10 @@ from groundgazer.poses import Pose
 from labeler import agreement, consensus_poses
 from server import crud
 from server.deps import ManagerDep, SessionDep
+from server.errors import file_responses
 from server.label_models import label_records
 from server.models import PoseRow
+from server.params import RunId
 from server.routes.runs import get_run_or_404
 
 router = APIRouter(prefix="/api", tags=["scores"])
@@ -83,7 +85,7 @@ def _frames_json(errors: FrameErrors) -> list[dict]:
 
 
 @router.get("/runs/{run_id}/score")
-def run_score(run_id: int, session: SessionDep, manager: ManagerDep):
+def run_score(run_id: RunId, session: SessionDep, manager: ManagerDep):
     """The paper's error table for the run's estimates against its labels, with agreement and worst frames."""
     get_run_or_404(session, run_id)
     score = score_run(session, manager, run_id)
@@ -131,20 +133,28 @@ def _figure(session: Session, manager, run_id: int, draw) -> Response:
     )
 
 
-@router.get("/runs/{run_id}/score/cdf.png")
-def run_score_cdf(run_id: int, session: SessionDep, manager: ManagerDep):
+@router.get(
+    "/runs/{run_id}/score/cdf.png", response_class=Response, responses=file_responses("image/png")
+)
+def run_score_cdf(run_id: RunId, session: SessionDep, manager: ManagerDep):
     """CDFs of the absolute errors (the paper's Fig. 6b) against the labels."""
     return _figure(session, manager, run_id, plots.cdf_png_bytes)
 
 
-@router.get("/runs/{run_id}/score/errors.png")
-def run_score_errors(run_id: int, session: SessionDep, manager: ManagerDep):
+@router.get(
+    "/runs/{run_id}/score/errors.png",
+    response_class=Response,
+    responses=file_responses("image/png"),
+)
+def run_score_errors(run_id: RunId, session: SessionDep, manager: ManagerDep):
     """Errors over time (the paper's Fig. 6a) against the labels."""
     return _figure(session, manager, run_id, plots.errors_png_bytes)
 
 
-@router.get("/runs/{run_id}/errors.csv")
-def run_errors_csv(run_id: int, session: SessionDep, manager: ManagerDep):
+@router.get(
+    "/runs/{run_id}/errors.csv", response_class=Response, responses=file_responses("text/csv")
+)
+def run_errors_csv(run_id: RunId, session: SessionDep, manager: ManagerDep):
     """Per-frame errors against the labels: frame,t,e_x_mm,e_y_mm,e_theta_deg,wrong_square,status."""
     get_run_or_404(session, run_id)
     score = score_run(session, manager, run_id)

@@ -163,14 +163,21 @@ def seed_run(
 ) -> SeededRun:
     """A finished run with rig, floor, estimates and kept frames, written as the server would."""
     app = client.app
+    return seed_run_into(app.state.settings, app.state.engine, frames=frames, keep_every=keep_every)
+
+
+def seed_run_into(
+    settings: Settings, engine, *, frames: int = FRAMES, keep_every: int = KEEP_EVERY
+) -> SeededRun:
+    """``seed_run`` into the database and data dir of ``settings`` (a server may be running)."""
     rig, floor = labels_rig(), default_floor()
     truth = {k: true_pose(k) for k in range(frames)}
     estimates = [estimate_from(p, ESTIMATE_ERROR, floor=floor) for p in truth.values()]
     kept = list(range(0, frames, keep_every))
     grey = np.full((12, 16, 3), 128, np.uint8)  # a small stand-in: the clicks come from the rig
     run_id = store_finished_run(
-        app.state.settings,
-        app.state.engine,
+        settings,
+        engine,
         rig=rig,
         floor=floor,
         poses=estimates,

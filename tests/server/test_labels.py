@@ -149,7 +149,7 @@ def test_resubmitting_needs_the_current_version_and_keeps_the_history(client, se
 def test_edit_and_delete_keep_every_row(client, seeded):
     frame = seeded.kept[5]
     label_id = post_label(client, seeded, frame, "ana").json()["label"]["id"]
-    body = seeded.body(frame, "")
+    body = seeded.body(frame, "ana")
     body["crosshair_px"][1] += 1.0
     edited = client.put(f"/api/labels/{label_id}", json=body)
     assert edited.status_code == 200, edited.text
@@ -159,8 +159,9 @@ def test_edit_and_delete_keep_every_row(client, seeded):
         client.put(f"/api/labels/{label_id}", json=body).status_code == 409
     )  # the old id is stale now
     assert client.put(f"/api/labels/{new['id']}", json=seeded.body(frame, "ben")).status_code == 403
-    assert client.delete(f"/api/labels/{new['id']}", headers={"If-Match": '"1"'}).status_code == 409
-    deleted = client.delete(f"/api/labels/{new['id']}", headers={"If-Match": '"2"'})
+    delete = f"/api/labels/{new['id']}?annotator=ana"
+    assert client.delete(delete, headers={"If-Match": '"1"'}).status_code == 409
+    deleted = client.delete(delete, headers={"If-Match": '"2"'})
     assert deleted.status_code == 200 and deleted.json()["status"] == "deleted"
     assert client.get(f"/api/runs/{seeded.run_id}/labels").json()["count"] == 0
     everything = client.get(f"/api/runs/{seeded.run_id}/labels", params={"history": True}).json()
@@ -205,7 +206,7 @@ def test_state_changing_label_routes_need_the_token(make_client):
     )
     assert ok.status_code == 201
     label_id = ok.json()["label"]["id"]
-    assert client.delete(f"/api/labels/{label_id}").status_code == 401
+    assert client.delete(f"/api/labels/{label_id}?annotator=ana").status_code == 401
     assert client.get(f"/api/runs/{seeded.run_id}/labels").status_code == 200  # reads stay open
 
 
@@ -264,3 +265,29 @@ def test_clicks_in_other_views_convert_exactly_to_raw_pixels(client, seeded, vie
         ).status_code
         == 404
     )
+
+
+@pytest.mark.parametrize("acting", [None, "", "   ", "ben", "Ana", "ana2"])
+def test_only_the_labels_annotator_may_change_or_delete_it(client, seeded, acting):
+    """Issue 10, defect 7: a PUT with the annotator empty or missing overwrote the label under its
+    annotator's name, and DELETE checked nobody.  The same rule now holds on both routes."""
+    frame = seeded.kept[2]
+    label = post_label(client, seeded, frame, "ana").json()["label"]
+    body = seeded.body(frame, "ana")
+    body["crosshair_px"][0] += 2.0
+    if acting is None:
+        del body["annotator"]
+        delete = f"/api/labels/{label['id']}"
+    else:
+        body["annotator"] = acting
+        delete = f"/api/labels/{label['id']}?annotator={acting}"
+    expected = 422 if acting is None or not acting.strip() else 403
+    put = client.put(f"/api/labels/{label['id']}", json=body)
+    assert put.status_code == expected, put.text
+    assert isinstance(put.json()["detail"], str) and put.json()["detail"]
+    removed = client.delete(delete)
+    assert removed.status_code == expected, removed.text
+    # nothing changed: the label is ana's, active, version 1, with its clicks
+    assert client.get(f"/api/labels/{label['id']}").json() == label
+    history = client.get(f"/api/labels/{label['id']}/history").json()
+    assert history["count"] == 1

@@ -114,7 +114,9 @@ def test_pose_paging_and_time_ranges(tmp_path, rig_floor):
         ({"limit": -1}, 422),
         ({"limit": 100_001}, 422),
         ({"offset": -5}, 422),
-        ({"start": "nan"}, 400),
+        ({"start": "nan"}, 422),
+        ({"end": "inf"}, 422),
+        ({"start": 1e300}, 422),
     ],
 )
 def test_malformed_pose_queries_are_refused_with_a_reason(tmp_path, rig_floor, params, code):
