@@ -27,5 +27,14 @@ class SourceError(GroundGazerError):
     """A frame source (folder, video, camera) that cannot be opened."""
 
 
+class SourceGone(SourceError):
+    """A source that disappeared while it was read (folder removed, files deleted, video cut
+    short): the run ends ``failed`` with this reason, not ``finished``."""
+
+
+class ImageTooLarge(SourceError):
+    """An image whose header declares more pixels than allowed (refused before decoding)."""
+
+
 class PoseFileError(GroundGazerError):
     """A pose or ground-truth CSV that cannot be read."""

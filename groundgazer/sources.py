@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from groundgazer.errors import SourceError
+from groundgazer.errors import ImageTooLarge, SourceError, SourceGone
 from groundgazer.poses import rounded_time
 
 if TYPE_CHECKING:
@@ -63,10 +63,91 @@ class SourceFrame:
         object.__setattr__(self, "t", rounded_time(float(self.t)))
 
 
-def decode_image(data: bytes) -> np.ndarray | None:
-    """Decode encoded image bytes (JPEG, PNG, ...) to BGR uint8, or None if they are not an image."""
+# A decoded frame is width x height x 3 bytes: 50 Mpx is 150 MB, eight times a 1920x1200
+# camera frame.  A 250 KB PNG can declare 16000 x 16000 px (768 MB decoded): such bytes are
+# refused from their header, before anything is decoded.
+MAX_FRAME_PIXELS = 50_000_000
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+# JPEG start-of-frame markers (SOF0..SOF15 but DHT C4, JPG C8 and DAC CC): they carry the size
+_JPEG_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def image_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) an encoded image declares in its header, read without decoding it; None
+    when the header cannot be read.  PNG and JPEG are read here (their headers are a few bytes);
+    other formats (BMP, TIFF, WebP, ...) through Pillow's lazy ``Image.open``."""
+    if data.startswith(_PNG_MAGIC):
+        if len(data) < 24 or data[12:16] != b"IHDR":
+            return None
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data.startswith(b"\xff\xd8"):
+        return _jpeg_size(data)
+    return _pillow_size(data)
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """Walk the JPEG marker segments to the first start-of-frame (ITU T.81, B.2.2)."""
+    at = 2
+    while at + 4 <= len(data):
+        if data[at] != 0xFF:
+            return None
+        marker = data[at + 1]
+        if marker == 0xFF:  # fill byte
+            at += 1
+            continue
+        if marker in (0x01, *range(0xD0, 0xD8)):  # markers without a length
+            at += 2
+            continue
+        length = int.from_bytes(data[at + 2 : at + 4], "big")
+        if length < 2:
+            return None
+        if marker in _JPEG_SOF:
+            if at + 9 > len(data):
+                return None
+            height = int.from_bytes(data[at + 5 : at + 7], "big")
+            width = int.from_bytes(data[at + 7 : at + 9], "big")
+            return width, height
+        if marker == 0xDA:  # start of scan before any frame header: not a JPEG we can use
+            return None
+        at += 2 + length
+    return None
+
+
+def _pillow_size(data: bytes) -> tuple[int, int] | None:
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as image:  # lazy: reads the header only
+            return image.size
+    except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError):
+        return None
+
+
+def check_image_pixels(
+    data: bytes, *, max_pixels: int = MAX_FRAME_PIXELS
+) -> tuple[int, int] | None:
+    """The header's (width, height) (None when unreadable); ImageTooLarge when it declares more
+    than ``max_pixels`` pixels."""
+    size = image_size(data)
+    if size is not None and size[0] * size[1] > max_pixels:
+        raise ImageTooLarge(
+            f"the image declares {size[0]}x{size[1]} px, more than the {max_pixels} px allowed"
+        )
+    return size
+
+
+def decode_image(data: bytes, *, max_pixels: int = MAX_FRAME_PIXELS) -> np.ndarray | None:
+    """Decode encoded image bytes (JPEG, PNG, ...) to BGR uint8, or None if they are not an image.
+
+    The header is read first (``check_image_pixels``): an image declaring more than
+    ``max_pixels`` pixels raises ImageTooLarge, one without a readable header is None; neither
+    is decoded."""
     if not data:
         return None
+    if check_image_pixels(data, max_pixels=max_pixels) is None:
+        return None  # no header to read the size from: not decoded either
     buffer = np.frombuffer(data, dtype=np.uint8)
     image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
     if image is None or image.ndim != 3 or image.shape[2] != 3:
@@ -98,6 +179,9 @@ class FrameSource:
     floor: FloorMap | None = None
     simulator: Simulator | None = None
     on_event: EventCallback | None = None
+    # The most pixels a frame may declare before it is decoded; a consumer that knows the camera
+    # (the server, from the run's rig) lowers it.  Larger frames are yielded unreadable.
+    max_pixels: int = MAX_FRAME_PIXELS
 
     def frames(self) -> Iterator[SourceFrame]:
         raise NotImplementedError
@@ -116,7 +200,13 @@ class FrameSource:
 
 
 class ImageFolderSource(FrameSource):
-    """The images in a folder, sorted by file name; t = index / fps."""
+    """The images in a folder, sorted by file name; t = index / fps.
+
+    An image that cannot be read is an unreadable frame; when the folder itself is gone, or
+    ``MISSING_IN_A_ROW`` images in a row were deleted, the source ends with SourceGone.
+    """
+
+    MISSING_IN_A_ROW = 3
 
     def __init__(self, folder: str | Path, *, fps: float | None = None):
         folder = Path(folder)
@@ -127,6 +217,7 @@ class ImageFolderSource(FrameSource):
         )
         if not self.paths:
             raise SourceError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+        self.folder = folder
         self.fps = fps or DEFAULT_FOLDER_FPS
         self.description = f"folder {folder} ({len(self.paths)} images)"
 
@@ -135,15 +226,30 @@ class ImageFolderSource(FrameSource):
 
     def frames(self) -> Iterator[SourceFrame]:
         assert self.fps is not None
+        missing = 0
         for index, path in enumerate(self.paths):
             t = index / self.fps
             try:
-                image = decode_image(path.read_bytes())
+                image = decode_image(path.read_bytes(), max_pixels=self.max_pixels)
+            except ImageTooLarge as exc:
+                yield SourceFrame(index, t, None, f"{path.name}: {exc}")
+                continue
             except OSError as exc:
+                missing = missing + 1 if isinstance(exc, FileNotFoundError) else 0
+                if missing >= self.MISSING_IN_A_ROW or not self.folder.is_dir():
+                    what = (
+                        "the folder is gone"
+                        if not self.folder.is_dir()
+                        else f"{missing} images in a row are gone"
+                    )
+                    raise SourceGone(
+                        f"{self.folder}: {what} (at {path.name}, frame {index} of {len(self.paths)})"
+                    ) from None
                 yield SourceFrame(
                     index, t, None, f"{path.name}: cannot read ({exc.strerror or exc})"
                 )
                 continue
+            missing = 0
             if image is None:
                 yield SourceFrame(index, t, None, f"{path.name}: not a decodable image")
             else:
@@ -161,6 +267,14 @@ class VideoFileSource(FrameSource):
         self._capture = cv2.VideoCapture(str(path))
         if not self._capture.isOpened():
             raise SourceError(f"{path}: cannot open as a video")
+        width = int(self._capture.get(cv2.CAP_PROP_FRAME_WIDTH) or 0)
+        height = int(self._capture.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0)
+        if width * height > MAX_FRAME_PIXELS:  # read from the container, before any decoding
+            self._capture.release()
+            raise ImageTooLarge(
+                f"{path}: its frames are {width}x{height} px, more than {MAX_FRAME_PIXELS} px"
+            )
+        self.frame_size = (width, height)
         ok, _ = self._capture.read()
         if not ok:
             self._capture.release()
@@ -172,6 +286,7 @@ class VideoFileSource(FrameSource):
         self._count = count if count > 0 else None
         self.description = f"video {path}"
         self._lock = threading.Lock()
+        self._closed = False
 
     def __len__(self) -> int:
         if self._count is None:
@@ -179,6 +294,8 @@ class VideoFileSource(FrameSource):
         return self._count
 
     def frames(self) -> Iterator[SourceFrame]:
+        """Every frame; SourceGone when the file is deleted or ends before its declared length
+        (a recording cut short), so a consumer can tell that from reaching the end."""
         assert self.fps is not None
         index = 0
         while True:
@@ -187,11 +304,27 @@ class VideoFileSource(FrameSource):
                     return
                 ok, image = self._capture.read()
             if not ok:
+                if not self._closed:
+                    self._check_complete(index)
                 return
-            yield SourceFrame(index, index / self.fps, image)
+            if image.shape[0] * image.shape[1] > self.max_pixels:
+                yield SourceFrame(index, index / self.fps, None, f"frame {index}: too large")
+            else:
+                yield SourceFrame(index, index / self.fps, image)
             index += 1
 
+    def _check_complete(self, frames_read: int) -> None:
+        if not self.path.is_file():
+            raise SourceGone(f"{self.path}: the video file is gone (after frame {frames_read})")
+        # (the container's frame count is an estimate for some formats: a little slack)
+        if self._count is not None and frames_read + 2 < 0.98 * self._count:
+            raise SourceGone(
+                f"{self.path}: the video ended after {frames_read} of its {self._count} frames "
+                "(cut short or damaged)"
+            )
+
     def close(self) -> None:
+        self._closed = True
         with self._lock:
             self._capture.release()
 
@@ -487,7 +620,10 @@ class PushSource(FrameSource):
 
         ``image``: the already decoded ``data`` (saves decoding it again)."""
         if image is None:
-            image = decode_image(data)
+            try:
+                image = decode_image(data, max_pixels=self.max_pixels)
+            except ImageTooLarge:
+                image = None
         with self._lock:
             if self._closed:
                 raise SourceError("push source is closed")

@@ -18,7 +18,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import cv2
@@ -127,6 +127,7 @@ class ActiveRun:
         self.counters = RunCounters()
         self.mailbox = LatestFrame() if source.live else None
         self.anchored_at_frame: int | None = None
+        self._wrong_size_reported = False
         self._stop = threading.Event()
         self._latest_lock = threading.Lock()
         self._latest: tuple[np.ndarray, FrameResult] | None = None  # of the newest frame
@@ -216,6 +217,7 @@ class ActiveRun:
         counters = self.counters
         if frame.restart:  # the drive started over: tracking from the previous frame would mislead
             self.localizer = self.make_localizer()
+        frame = self._sized(frame)
         started = time.perf_counter()
         result: FrameResult | None
         try:
@@ -236,7 +238,7 @@ class ActiveRun:
             result = None
             pose = Pose(frame.index, frame.t, None, None, None, PoseStatus.LOST, anchored=False)
         latency_ms = (time.perf_counter() - started) * 1000
-        if frame.image is None:
+        if frame.image is None or pose.status == PoseStatus.UNREADABLE:
             pose = Pose(
                 frame.index, frame.t, None, None, None, PoseStatus.UNREADABLE, pose.anchored
             )
@@ -264,6 +266,21 @@ class ActiveRun:
                 self._latest_seq += 1
         self.broadcaster.publish(PoseMessage(self.run_id, pose))
         self._update_counts()
+
+    def _sized(self, frame: SourceFrame) -> SourceFrame:
+        """``frame``, or it as unreadable when its image is not the rig's camera size (the
+        localizer cannot use it; counted in ``unreadable``, an event the first time)."""
+        image, camera = frame.image, self.rig.camera
+        if image is None or image.shape[:2] == (camera.height, camera.width):
+            return frame
+        error = (
+            f"frame {frame.index} is {image.shape[1]}x{image.shape[0]} px, "
+            f"the rig's camera {camera.width}x{camera.height}"
+        )
+        if not self._wrong_size_reported:
+            self._wrong_size_reported = True
+            self._event("wrong_size", f"{error}: such frames are unreadable", frame.index)
+        return replace(frame, image=None, error=error, encoded=None)
 
     def _reanchor(self, frame: int, correction: SE2, from_frame: int | None) -> None:
         """The localizer anchored at ``frame`` the relative segment that began at ``from_frame``:

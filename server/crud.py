@@ -404,3 +404,15 @@ def list_events(
     session: Session, *, run_id: int, limit: int = 1000, offset: int = 0
 ) -> tuple[list[RunEvent], int]:
     return _page_of_run(session, RunEvent, RunEvent.id, run_id=run_id, limit=limit, offset=offset)
+
+
+def count_events(session: Session, *, run_ids: Sequence[int], kind: str) -> dict[int, int]:
+    """How many events of ``kind`` each of ``run_ids`` has (runs without any are left out)."""
+    if not run_ids:
+        return {}
+    rows = session.exec(
+        select(RunEvent.run_id, func.count())
+        .where(col(RunEvent.run_id).in_(list(run_ids)), RunEvent.kind == kind)
+        .group_by(col(RunEvent.run_id))
+    ).all()
+    return {int(run_id): int(count) for run_id, count in rows}

@@ -101,6 +101,7 @@ class RunPublic(RunBase, RunCounts):
     source_fps: float | None
     anchored_at_frame: int | None
     error: str | None
+    not_stored: int = 0  # poses and records the database did not take (each a not_stored event)
     live: LiveStats | None = None  # only while the run is active in this server
 
 

@@ -76,6 +76,17 @@ def _tupled(overrides: dict) -> dict:
     }
 
 
+FRAME_PIXELS_OVER_CAMERA = 4  # a frame may have at most this many times the camera's pixels
+
+
+def frame_pixel_limit(rig: Rig, settings: Settings) -> int:
+    """The most pixels a frame of a run with ``rig`` may declare before it is decoded: a few
+    times the camera's (the localizer takes the camera's size only) and never over the hard cap
+    ``GG_MAX_FRAME_PIXELS``."""
+    camera = rig.camera.width * rig.camera.height
+    return min(settings.max_frame_pixels, FRAME_PIXELS_OVER_CAMERA * camera)
+
+
 class RunLimitReached(Exception):
     """``Settings.max_active_runs`` runs are active: a new one must wait (HTTP 429)."""
 
@@ -165,6 +176,7 @@ class RunManager:
         except BaseException:
             source.close()
             raise
+        source.max_pixels = frame_pixel_limit(rig, self.settings)
         name = (request.name or "").strip() or self._default_name(spec)
         try:
             with Session(self.engine) as session:
@@ -392,10 +404,8 @@ class RunManager:
             draw=draw_overlay,
         )
 
-    def push_frame(
-        self, run_id: int, data: bytes, *, t: float | None = None, image: np.ndarray | None = None
-    ) -> SourceFrame:
-        """Hand an encoded frame to a running ``push`` run; raises InputError if the run takes none."""
+    def push_source(self, run_id: int) -> PushSource:
+        """The source of a running ``push`` run; InputError if the run takes no pushed frames."""
         active = self.active(run_id)
         if active is None:
             raise InputError(f"run {run_id} is not running")
@@ -403,6 +413,15 @@ class RunManager:
             raise InputError(
                 f"run {run_id} does not take pushed frames (its source is {active.source.description})"
             )
+        return active.source
+
+    def push_frame(
+        self, run_id: int, data: bytes, *, t: float | None = None, image: np.ndarray | None = None
+    ) -> SourceFrame:
+        """Hand an encoded frame to a running ``push`` run; raises InputError if the run takes none."""
+        active = self.active(run_id)
+        self.push_source(run_id)
+        assert active is not None and isinstance(active.source, PushSource)
         try:
             return active.source.push(data, t=t, image=image)
         except SourceError as exc:

@@ -6,8 +6,9 @@ reads stay open.  Missing token -> 401, wrong token -> 403, each with a reason.
 
 - ``RequireToken``: a route dependency, ``@router.post(..., dependencies=[RequireToken])``
   (or a parameter ``_: TokenDep``).  Enforces on any method.
-- ``require_token_for_writes``: the same check for unsafe methods only; the app
-  installs it globally, so a route that forgets ``RequireToken`` is still covered.
+- ``require_token_for_writes``: the same check for unsafe methods only, after the origin
+  check (``origin_error``: no cross-site writes); the app installs it globally, so a route
+  that forgets ``RequireToken`` is still covered.
 - WebSockets cannot always send headers from a browser: ``websocket_token_error``
   also accepts ``?token=``.
 
@@ -79,12 +80,60 @@ def require_token(connection: HTTPConnection) -> None:
 
 
 def require_token_for_writes(connection: HTTPConnection) -> None:
-    """App-wide dependency: the token check for state-changing HTTP methods only."""
+    """App-wide dependency for state-changing HTTP methods: the origin check, then the token."""
     if (
         connection.scope["type"] == "http"
         and connection.scope.get("method", "GET") not in SAFE_METHODS
     ):
+        reason = origin_error(connection, connection.app.state.settings)
+        if reason is not None:
+            raise HTTPException(status.HTTP_403_FORBIDDEN, detail=reason)
         require_token(connection)
+
+
+# --- origins ------------------------------------------------------------------------------------
+
+# Sec-Fetch-Site values a browser sends for requests a page of another origin did not make
+_OWN_FETCH_SITES = frozenset({"same-origin", "none"})
+
+
+def origin_error(connection: HTTPConnection, settings: Settings) -> str | None:
+    """The reason a browser request from another site is refused, or None.
+
+    Checked on every state-changing request and every WebSocket: a web page of another
+    origin that the operator happens to open must not stop runs, push frames or follow the
+    stream.  Allowed: no ``Origin`` and no ``Sec-Fetch-Site`` (curl, scripts, robots), the
+    server's own origin (``Origin``'s host:port is the request's ``Host``), and the origins in
+    ``Settings.allowed_origins`` (``GG_ALLOWED_ORIGINS``).  ``Sec-Fetch-Site: cross-site`` or
+    ``same-site`` (another port of the same host is another origin) needs an allowed Origin.
+    """
+    headers = connection.headers
+    origin = headers.get("origin")
+    fetch_site = (headers.get("sec-fetch-site") or "").lower()
+    if origin is None:
+        if fetch_site and fetch_site not in _OWN_FETCH_SITES:
+            return f"cross-site request refused (Sec-Fetch-Site: {fetch_site}, no Origin)"
+        return None
+    if _same_origin(origin, headers.get("host")) or origin.rstrip("/") in {
+        allowed.rstrip("/") for allowed in settings.allowed_origins
+    }:
+        return None
+    shown = origin[:100]
+    return (
+        f"cross-site request from {shown!r} refused: only this server's own pages may change "
+        "state (list other origins in GG_ALLOWED_ORIGINS)"
+    )
+
+
+def _same_origin(origin: str, host: str | None) -> bool:
+    """``Origin: http://h:p`` names the host the request was sent to (``Host: h:p``)."""
+    if not host or origin == "null":
+        return False
+    scheme, sep, rest = origin.partition("://")
+    if not sep or scheme.lower() not in ("http", "https") or "/" in rest:
+        return False
+    default_port = {"http": ":80", "https": ":443"}[scheme.lower()]
+    return rest.lower().removesuffix(default_port) == host.lower().removesuffix(default_port)
 
 
 RequireToken = Depends(require_token)

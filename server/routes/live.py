@@ -13,10 +13,11 @@ from sqlmodel import Session
 
 from server import crud
 from server.deps import ManagerDep, SessionDep, SettingsDep
-from server.errors import file_responses
+from server.errors import file_responses, refuse_websocket
 from server.messages import RunMessage
 from server.params import MAX_DB_INT, RunId
 from server.routes.runs import get_run_or_404
+from server.security import origin_error
 
 router = APIRouter(tags=["live"])
 
@@ -30,12 +31,16 @@ async def pose_stream(
     The first message is the run's current state (type 'run') when the run is known."""
     app = websocket.app
     manager, hub = app.state.manager, app.state.hub
+    refused = origin_error(websocket, app.state.settings)
+    if refused is not None:
+        await refuse_websocket(websocket, refused)
+        return
     target = run if run is not None else manager.newest_running_id()
     first = None
     if target is not None:
         stored = await asyncio.to_thread(_load_run, app.state.engine, target)
         if stored is None:
-            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=f"no run {target}")
+            await refuse_websocket(websocket, f"no run {target}")
             return
         first = RunMessage.of_run(stored)
     await websocket.accept()

@@ -13,17 +13,20 @@ from __future__ import annotations
 import asyncio
 import json
 
+import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect, status
 from starlette.datastructures import UploadFile
 
-from groundgazer.sources import decode_image
+from groundgazer.errors import ImageTooLarge
+from groundgazer.sources import PushSource, check_image_pixels, decode_image
 from server.deps import ManagerDep, SettingsDep
-from server.errors import error_responses
+from server.errors import error_responses, refuse_websocket, ws_reason
 from server.params import FrameTime, RunId
 from server.security import (
+    InputError,
     RequireToken,
-    check_image_bytes,
     image_kind,
+    origin_error,
     read_limited_body,
     too_large,
     websocket_token_error,
@@ -53,11 +56,57 @@ async def _body_image(request: Request, limit: int) -> bytes:
     return await read_limited_body(request, limit=limit)
 
 
+PUSH_BODY = {
+    "description": "one JPEG or PNG frame: the raw bytes, or multipart with the image as its file",
+    "required": True,
+    "content": {
+        "image/jpeg": {"schema": {"type": "string", "format": "binary"}},
+        "image/png": {"schema": {"type": "string", "format": "binary"}},
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "properties": {"frame": {"type": "string", "format": "binary"}},
+            }
+        },
+    },
+}
+
+
+class FrameRefused(Exception):
+    """A pushed frame the run does not take: HTTP ``status`` (400 or 413) and the reason."""
+
+    def __init__(self, status_code: int, detail: str):
+        super().__init__(detail)
+        self.status_code, self.detail = status_code, detail
+
+
+def decode_pushed(data: bytes, source: PushSource) -> np.ndarray:
+    """The pushed bytes decoded, after their header was read: FrameRefused unless they are a
+    JPEG/PNG whose declared size is within the run's limit (``source.max_pixels``: a few times
+    its camera's pixels, never over GG_MAX_FRAME_PIXELS), so a small file declaring a huge
+    image (a decompression bomb) is never decoded."""
+    if image_kind(data) is None:
+        raise FrameRefused(status.HTTP_400_BAD_REQUEST, NOT_AN_IMAGE)
+    try:
+        size = check_image_pixels(data, max_pixels=source.max_pixels)
+    except ImageTooLarge as exc:
+        raise FrameRefused(
+            status.HTTP_413_CONTENT_TOO_LARGE, f"{exc} for this run's camera"
+        ) from None
+    if size is None:
+        raise FrameRefused(status.HTTP_400_BAD_REQUEST, f"{NOT_AN_IMAGE} (no readable header)")
+    image = decode_image(data, max_pixels=source.max_pixels)
+    if image is None:
+        raise FrameRefused(status.HTTP_400_BAD_REQUEST, f"{NOT_AN_IMAGE} (it does not decode)")
+    return image
+
+
 @router.post(
     "/api/push/{run_id}/frames",
     status_code=status.HTTP_202_ACCEPTED,
     dependencies=[RequireToken],
     responses=error_responses(400, 413),
+    openapi_extra={"requestBody": PUSH_BODY},
 )
 async def push_frame(
     run_id: RunId,
@@ -67,13 +116,12 @@ async def push_frame(
     t: FrameTime = None,
 ) -> dict:
     """Queue one frame for the run's localizer: ``{"frame": index, "dropped": frames dropped so far}``."""
+    source = manager.push_source(run_id)
     data = await _body_image(request, settings.max_upload_bytes)
-    check_image_bytes(data)
-    image = await asyncio.to_thread(decode_image, data)
-    if image is None:
-        raise HTTPException(
-            status.HTTP_400_BAD_REQUEST, detail=f"{NOT_AN_IMAGE} (it does not decode)"
-        )
+    try:
+        image = await asyncio.to_thread(decode_pushed, data, source)
+    except FrameRefused as exc:
+        raise HTTPException(exc.status_code, detail=exc.detail) from None
     frame = await asyncio.to_thread(manager.push_frame, run_id, data, t=t, image=image)
     active = manager.active(run_id)
     return {"frame": frame.index, "dropped": active.dropped if active is not None else 0}
@@ -83,12 +131,19 @@ async def push_frame(
 async def push_stream(
     websocket: WebSocket, run_id: RunId, settings: SettingsDep, manager: ManagerDep
 ) -> None:
-    """Binary messages are frames for run ``run_id`` (source ``push``)."""
+    """Binary messages are frames for run ``run_id`` (source ``push``).  A refused connection
+    is accepted and closed with 1008 and the reason (a bare HTTP 403 tells a client nothing)."""
     reason = websocket_token_error(websocket, settings)
-    if reason is None and manager.active(run_id) is None:
-        reason = f"run {run_id} is not running"
-    if reason is not None:
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=reason)
+    if reason is None:
+        reason = origin_error(websocket, settings)
+    source = None
+    if reason is None:
+        try:
+            source = manager.push_source(run_id)
+        except InputError as exc:
+            reason = str(exc)
+    if reason is not None or source is None:
+        await refuse_websocket(websocket, reason or "refused")
         return
     await websocket.accept()
     limit = settings.max_upload_bytes
@@ -104,15 +159,18 @@ async def push_stream(
             if len(data) > limit:
                 await _send_error(websocket, f"frame larger than the limit of {limit} bytes")
                 continue
-            image = await asyncio.to_thread(decode_image, data) if image_kind(data) else None
-            if image is None:
-                await _send_error(websocket, NOT_AN_IMAGE)
+            try:
+                image = await asyncio.to_thread(decode_pushed, data, source)
+            except FrameRefused as exc:
+                await _send_error(websocket, exc.detail)
                 continue
             try:
                 await asyncio.to_thread(manager.push_frame, run_id, data, image=image)
             except Exception as exc:  # the run ended: tell the robot and stop
                 await _send_error(websocket, str(exc))
-                await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(exc)[:120])
+                await websocket.close(
+                    code=status.WS_1008_POLICY_VIOLATION, reason=ws_reason(str(exc))
+                )
                 return
     except WebSocketDisconnect:
         return

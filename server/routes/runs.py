@@ -20,15 +20,17 @@ from server.models import (
     RunStatus,
 )
 from server.params import Offset, RunId, limit_query
+from server.recorder import NOT_STORED
 from server.runner import RunLimitReached, RunManager
 from server.security import RequireToken
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
 
-def run_public(run: Run, manager: RunManager) -> RunPublic:
+def run_public(run: Run, manager: RunManager, *, not_stored: int = 0) -> RunPublic:
     """The stored run, with live counts and stats while it is active in this server."""
     public = RunPublic.model_validate(run, from_attributes=True)
+    public.not_stored = not_stored
     active = manager.active(public.id)
     if active is not None:
         for key, value in active.counts().items():
@@ -57,7 +59,16 @@ def list_runs(
 ) -> RunsPublic:
     """Runs, newest first."""
     runs, count = crud.list_runs(session, status=status_, limit=limit, offset=offset)
-    return RunsPublic(data=[run_public(run, manager) for run in runs], count=count)
+    lost = not_stored_counts(session, [run.id for run in runs if run.id is not None])
+    return RunsPublic(
+        data=[run_public(run, manager, not_stored=lost.get(run.id or 0, 0)) for run in runs],
+        count=count,
+    )
+
+
+def not_stored_counts(session, run_ids: list[int]) -> dict[int, int]:
+    """Rows each run could not store (its ``not_stored`` events)."""
+    return crud.count_events(session, run_ids=run_ids, kind=NOT_STORED)
 
 
 @router.post(
@@ -83,7 +94,8 @@ def start_run(request: RunCreate, manager: ManagerDep) -> RunPublic:
 @router.get("/{run_id}", response_model=RunPublic)
 def get_run(run_id: RunId, session: SessionDep, manager: ManagerDep) -> RunPublic:
     """One run; ``live`` holds frames/s, localizer latency and drops while it runs."""
-    return run_public(get_run_or_404(session, run_id), manager)
+    run = get_run_or_404(session, run_id)
+    return run_public(run, manager, not_stored=not_stored_counts(session, [run_id]).get(run_id, 0))
 
 
 @router.get("/{run_id}/stats", response_model=LiveStats)
@@ -103,7 +115,7 @@ def stop_run(run_id: RunId, session: SessionDep, manager: ManagerDep) -> RunPubl
     run = manager.stop_run(run_id)
     if run is None:  # deleted meanwhile
         raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"no run {run_id}")
-    return run_public(run, manager)
+    return run_public(run, manager, not_stored=not_stored_counts(session, [run_id]).get(run_id, 0))
 
 
 @router.delete("/{run_id}", status_code=status.HTTP_204_NO_CONTENT, dependencies=[RequireToken])

@@ -14,6 +14,7 @@ fits the default suite (about a minute here).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import httpx
@@ -32,8 +33,8 @@ from server.testing import (  # noqa: E402
 from tests.server.seeding import seed_run_into  # noqa: E402
 
 TOKEN = "fuzz-token"
-FUZZ_SEED = 20260101
-FUZZ_EXAMPLES = 12
+FUZZ_SEED = int(os.environ.get("GG_FUZZ_SEED", "20260101"))
+FUZZ_EXAMPLES = int(os.environ.get("GG_FUZZ_EXAMPLES", "12"))
 
 
 def fuzz_sources(spec: str, **kwargs):
@@ -85,6 +86,7 @@ def fuzz_app(data_dir, inputs):
 
 # The document of an app like the one served (made, not started: no data dir is touched).
 # (schemathesis.pytest.from_fixture would read it from the fixture, but does not run on pytest 9.)
+ACCEPTED = ["2xx", "400", "401", "403", "404", "409", "429"]
 _DOCUMENT = fuzz_app(Path("unused-data"), Path("unused-inputs")).openapi()
 CONFIG = schemathesis.Config.from_dict(
     {
@@ -95,11 +97,16 @@ CONFIG = schemathesis.Config.from_dict(
         # A schema-valid request is never a 422 (the document states the whole syntax), but
         # may be a 400 whose reason is its meaning: a path that does not exist, bytes that are
         # not an image, a time range that ends before it starts.
-        "checks": {
-            "positive_data_acceptance": {
-                "expected-statuses": ["2xx", "400", "401", "403", "404", "409", "429"]
+        "checks": {"positive_data_acceptance": {"expected-statuses": ACCEPTED}},
+        # Clicks are refused by their geometry with a 422 and the field at fault (documented in
+        # docs/labeling.md): three corners of one square cannot be stated in a JSON Schema.
+        "operations": [
+            {
+                "include-tag": "labels",
+                "include-method-regex": "^(POST|PUT)$",
+                "checks": {"positive_data_acceptance": {"expected-statuses": [*ACCEPTED, "422"]}},
             }
-        },
+        ],
     }
 )
 schema = schemathesis.openapi.from_dict(_DOCUMENT, config=CONFIG)
