@@ -31,10 +31,11 @@ from server.db import create_db_engine, init_db
 from server.errors import SafeJSONResponse
 from server.http_methods import MethodsMiddleware
 from server.live import LiveHub
+from server.logs import install_redaction
 from server.models import RunCreate
 from server.routes import frames, health, labels, live, pages, poses, push, runs, scores
 from server.runner import LocalizerFactory, RunManager, SourceFactory
-from server.security import require_token_for_writes
+from server.security import exposure_error, require_token_for_writes
 from server.settings import Settings
 from server.viser import ViserHandle, start_viser
 
@@ -56,9 +57,15 @@ ROUTERS = (
 
 
 def _start_viser(settings: Settings, manager: RunManager) -> ViserHandle | None:
-    """The viser 3D view, unless the settings switch it off."""
+    """The viser 3D view, unless the settings switch it off.  It follows the server's rule
+    (``server.security.exposure_error``): beyond loopback only with a token or ``insecure``;
+    otherwise it listens on 127.0.0.1."""
     if not settings.viser_enabled:
         return None
+    refused = exposure_error(settings)
+    if refused is not None:
+        log.warning("viser 3D view on 127.0.0.1 only: %s", refused)
+        settings = settings.model_copy(update={"host": "127.0.0.1"})
     return start_viser(settings, manager)
 
 
@@ -68,6 +75,7 @@ def _make_lifespan(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         settings: Settings = app.state.settings
+        install_redaction()  # after uvicorn configured logging: no token in an access log line
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         engine = create_db_engine(settings.db_path)
         init_db(engine)

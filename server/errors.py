@@ -99,9 +99,11 @@ class SafeJSONResponse(JSONResponse):
 
 
 def _one_line(error: dict[str, Any]) -> tuple[str, str | None]:
-    location = [str(part) for part in error.get("loc", ())]
-    field = location[-1] if len(location) > 1 else None
-    where = ".".join(location[1:]) if len(location) > 1 else ".".join(location)
+    location = [str(part) for part in error.get("loc", ())]  # ("query", "t"), ("body", "zoom")
+    field = next((part for part in reversed(location) if not part.isdigit()), None)
+    if field in ("body", "query", "path", "header"):
+        field = None
+    where = ".".join(location)
     return (f"{where}: {error.get('msg', 'invalid')}" if where else error.get("msg", "")), field
 
 

@@ -23,6 +23,7 @@ import csv
 import io
 import json
 import keyword
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -169,13 +170,19 @@ if POSE_FIELD_NAMES[:5] != ("frame", "t", "x_m", "y_m", "theta_deg"):
 def poses_json(rows: Sequence[Sequence], count: int) -> str:
     """The ``PosesPublic`` JSON text ``{"data": [pose...], "count": count}`` of ``rows``.
 
-    A non-finite number (SQLite keeps inf; NaN is stored as NULL) would come out as bare
-    inf / nan, which is not JSON: then ``json.dumps`` refuses the page with a ValueError, as
-    JSONResponse always did.
+    A non-finite number (SQLite keeps inf; NaN is stored as NULL; the recorder stores neither
+    since issue 10, but older rows may hold one) would come out as bare inf / nan, which is not
+    JSON: such a page is written through ``json.dumps`` with those values as null.
     """
     text = f'{{"data":[{",".join(_json_rows(rows))}],"count":{count}}}'
     if "inf" in text or "nan" in text:  # a non-finite float (or an odd status): json.dumps decides
-        data = [dict(zip(POSE_FIELD_NAMES, row, strict=True)) for row in rows]
+        data = [
+            {
+                name: None if isinstance(value, float) and not math.isfinite(value) else value
+                for name, value in zip(POSE_FIELD_NAMES, row, strict=True)
+            }
+            for row in rows
+        ]
         text = json.dumps({"data": data, "count": count}, allow_nan=False, separators=(",", ":"))
     return text
 

@@ -21,6 +21,7 @@ by number in the database, never by a client path.
 from __future__ import annotations
 
 import hmac
+import ipaddress
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -89,6 +90,35 @@ def require_token_for_writes(connection: HTTPConnection) -> None:
         if reason is not None:
             raise HTTPException(status.HTTP_403_FORBIDDEN, detail=reason)
         require_token(connection)
+
+
+# --- exposure -----------------------------------------------------------------------------------
+
+
+def is_loopback(host: str) -> bool:
+    """True for addresses only this machine reaches (127.0.0.0/8, ::1, localhost)."""
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip().strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to anything
+
+
+def exposure_error(settings: Settings) -> str | None:
+    """Why the server must not listen on ``settings.host``, or None.
+
+    The rule, for the HTTP server and the viser view alike: beyond loopback only with
+    ``GG_API_TOKEN`` set, or when the user says so explicitly (``--insecure`` /
+    ``GG_INSECURE=1``).  Without a token, anyone who reaches the port can start runs on server
+    paths, stop them and delete them with their labels.
+    """
+    if is_loopback(settings.host) or settings.api_token or settings.insecure:
+        return None
+    return (
+        f"--host {settings.host} listens beyond this machine without an API token: "
+        "set GG_API_TOKEN (or pass --insecure / GG_INSECURE=1 to serve it open)"
+    )
 
 
 # --- origins ------------------------------------------------------------------------------------
@@ -160,22 +190,31 @@ def checked_path(text: str, *, kind: PathKind, what: str, settings: Settings) ->
 
     Raises InputError with the reason (``what`` names the field, e.g. "rig").
     """
-    if not text or "\x00" in text:
+    if not text or "\x00" in text or len(text) > 4096:
         raise InputError(f"{what}: empty or invalid path")
-    path = Path(text).expanduser()
     try:
-        resolved = path.resolve(strict=True)
-    except (OSError, RuntimeError):
+        path = Path(text).expanduser()
+        # Where the path leads (symlinks and .. followed as far as they exist), before asking
+        # whether anything is there: outside the allowed roots, the answer is the same whether
+        # the path exists, is a file or a folder, so no request learns about files outside.
+        resolved = path.resolve(strict=False)
+    except (OSError, RuntimeError, ValueError):
         raise InputError(f"{what}: {text}: no such file or folder") from None
-    if kind == "file" and not resolved.is_file():
-        raise InputError(f"{what}: {text}: not a file")
-    if kind == "dir" and not resolved.is_dir():
-        raise InputError(f"{what}: {text}: not a folder")
     if settings.allowed_roots:
         roots = [Path(root).expanduser().resolve() for root in settings.allowed_roots]
         if not any(resolved.is_relative_to(root) for root in roots):
             allowed = ", ".join(str(root) for root in roots)
             raise InputError(f"{what}: {text}: outside the allowed folders ({allowed})")
+    try:
+        exists = resolved.exists()
+    except OSError:
+        exists = False
+    if not exists:
+        raise InputError(f"{what}: {text}: no such file or folder")
+    if kind == "file" and not resolved.is_file():
+        raise InputError(f"{what}: {text}: not a file")
+    if kind == "dir" and not resolved.is_dir():
+        raise InputError(f"{what}: {text}: not a folder")
     return resolved
 
 

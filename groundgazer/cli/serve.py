@@ -53,6 +53,11 @@ def add_server_arguments(
     )
     parser.add_argument("--viser-port", type=int, help="port of the viser 3D view (default 8081)")
     parser.add_argument("--no-viser", action="store_true", help="do not start the viser 3D view")
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="allow --host beyond 127.0.0.1 without GG_API_TOKEN (anyone reaching it may write)",
+    )
 
 
 def settings_from_args(args: argparse.Namespace, **extra: Any):
@@ -72,6 +77,8 @@ def settings_from_args(args: argparse.Namespace, **extra: Any):
         overrides["viser_port"] = args.viser_port
     if args.no_viser:
         overrides["viser_enabled"] = False
+    if args.insecure:
+        overrides["insecure"] = True
     try:
         return Settings(**overrides)
     except ValidationError as exc:
@@ -107,10 +114,21 @@ def check_start_inputs(settings) -> None:
 
 
 def serve(settings, *, banner: str | None = None) -> int:
-    """Run uvicorn on ``create_app(settings)`` until interrupted."""
+    """Run uvicorn on ``create_app(settings)`` until interrupted; refuses (GroundGazerError) to
+    listen beyond loopback without a token unless ``settings.insecure``."""
     import uvicorn
 
     from server.app import create_app
+    from server.security import exposure_error
+
+    refused = exposure_error(settings)
+    if refused is not None:
+        raise GroundGazerError(refused)
+    if settings.insecure and settings.api_token is None:
+        log.warning(
+            "serving %s without an API token (--insecure): anyone who reaches it may write",
+            settings.host,
+        )
 
     app = create_app(settings)
     if banner:

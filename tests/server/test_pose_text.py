@@ -125,10 +125,12 @@ def test_stored_values_that_are_no_pose_field_value():
     assert poses_json([], 0) == '{"data":[],"count":0}' and csv_lines([]) == tum_text([]) == ""
 
 
-def test_non_finite_numbers_are_refused_by_the_json_and_emptied_by_the_csv():
+def test_non_finite_numbers_are_null_in_the_json_and_emptied_by_the_csv():
+    """(Issue 10: a stored inf made the page a 500; now it reads as a missing value.)"""
     infinite = [(1, 0.5, math.inf, 1.0, 2.0, "tracked", True, None, None, math.nan, 0.1, 0.01, "")]
-    with pytest.raises(ValueError):
-        poses_json(infinite, 1)
+    page = json.loads(poses_json(infinite, 1))
+    assert page["data"][0]["x_m"] is None and page["data"][0]["sigma_x_mm"] is None
+    assert page["data"][0]["y_m"] == 1.0 and page["count"] == 1
     assert csv_lines(infinite) == "1,0.500000,,1.0000000,2.00000,tracked,1,,,,0.1000,0.01000,\n"
 
 
