@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -80,34 +81,80 @@ SERVER_SCRIPT = textwrap.dedent(
 )
 
 
-def test_a_killed_server_loses_at_most_the_last_second(tmp_path):
-    rig, floor = write_rig_and_floor(tmp_path / "inputs")
-    data, port = tmp_path / "data", free_port()
+FLUSH_INTERVAL_S = 0.5
+# A pose finished this long before the kill must be stored: the flush interval (the documented
+# bound), plus what one flush takes to write and a loaded machine's scheduling.
+STORED_AFTER_S = FLUSH_INTERVAL_S + 0.5
+KILLS = 3
+
+
+def start_server(data, port) -> subprocess.Popen:
     process = subprocess.Popen([sys.executable, "-c", SERVER_SCRIPT, str(data), str(port)])
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            httpx.get(f"{url}/health", timeout=1)
+            return process
+        except httpx.TransportError:
+            if time.monotonic() > deadline or process.poll() is not None:
+                process.kill()
+                raise
+            time.sleep(0.1)
+
+
+def integrity(db_path) -> str:
+    connection = sqlite3.connect(db_path)
     try:
-        url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                httpx.get(f"{url}/health", timeout=1)
-                break
-            except httpx.TransportError:
-                if time.monotonic() > deadline or process.poll() is not None:
-                    raise
-                time.sleep(0.1)
-        run_id = httpx.post(
-            f"{url}/api/runs", json={"source": "fakelive:0:50", "rig": rig, "floor": floor}
-        ).json()["id"]
-        time.sleep(2.0)
-        frames_before_kill = httpx.get(f"{url}/api/runs/{run_id}").json()["frames"]
-        os.kill(process.pid, signal.SIGKILL)
-        process.wait(10)
+        return connection.execute("PRAGMA integrity_check").fetchone()[0]
     finally:
-        if process.poll() is None:
-            process.kill()
+        connection.close()
+
+
+def test_kill_9_during_a_live_run_loses_no_pose_older_than_the_flush_interval(tmp_path):
+    """Three times: a live run, kill -9 of the server, the database intact, the run
+    ``interrupted`` with its event at the next start and every pose finished more than
+    ``STORED_AFTER_S`` before the kill still there."""
+    rig, floor = write_rig_and_floor(tmp_path / "inputs")
+    data = tmp_path / "data"
+    killed: list[tuple[int, int]] = []  # (run id, frames finished STORED_AFTER_S before the kill)
+    for _ in range(KILLS):
+        port = free_port()
+        url = f"http://127.0.0.1:{port}"
+        process = start_server(data, port)
+        try:
+            for run_id, must_have in killed[-1:]:  # the previous kill's run, seen by this server
+                run = httpx.get(f"{url}/api/runs/{run_id}").json()
+                assert run["status"] == "interrupted"
+                stored = httpx.get(f"{url}/api/runs/{run_id}/poses?limit=1").json()["count"]
+                assert stored >= must_have > 0
+            run_id = httpx.post(
+                f"{url}/api/runs", json={"source": "fakelive:0:50", "rig": rig, "floor": floor}
+            ).json()["id"]
+            samples: list[tuple[float, int]] = []  # (monotonic time, frames finished)
+            until = time.monotonic() + 2.0
+            while time.monotonic() < until:
+                samples.append(
+                    (time.monotonic(), httpx.get(f"{url}/api/runs/{run_id}").json()["frames"])
+                )
+                time.sleep(0.05)
+            os.kill(process.pid, signal.SIGKILL)
+            killed_at = time.monotonic()
+            process.wait(10)
+        finally:
+            if process.poll() is None:
+                process.kill()
+        old_enough = [frames for at, frames in samples if at <= killed_at - STORED_AFTER_S]
+        killed.append((run_id, max(old_enough)))
+        assert integrity(data / "groundgazer.db") == "ok"
     with TestClient(fake_app(data)) as client:
-        run = client.get(f"/api/runs/{run_id}").json()
-        assert run["status"] == "interrupted"
-        stored = client.get(f"/api/runs/{run_id}/poses").json()["count"]
-        assert stored >= frames_before_kill - 50  # at most one second of poses at 50 frames/s
-        assert stored > 0
+        for run_id, must_have in killed:
+            run = client.get(f"/api/runs/{run_id}").json()
+            assert run["status"] == "interrupted" and run["stopped_at"] is not None
+            events = client.get(f"/api/runs/{run_id}/events").json()["data"]
+            assert [e["kind"] for e in events][0] == "started"
+            assert events[-1]["kind"] == "interrupted"
+            poses = client.get(f"/api/runs/{run_id}/poses", params={"limit": 100000}).json()
+            assert poses["count"] >= must_have
+            frames = [p["frame"] for p in poses["data"]]
+            assert frames == sorted(set(frames))  # (live frames the localizer skipped leave gaps)
