@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi import APIRouter, Body, HTTPException, Query, Response, status
 
 from server import crud
 from server.deps import ManagerDep, SessionDep
@@ -78,7 +78,25 @@ def not_stored_counts(session, run_ids: list[int]) -> dict[int, int]:
     dependencies=[RequireToken],
     responses=error_responses(400, 429),
 )
-def start_run(request: RunCreate, manager: ManagerDep) -> RunPublic:
+def start_run(
+    request: Annotated[
+        RunCreate,
+        Body(
+            openapi_examples={
+                "sim": {"summary": "a simulated drive", "value": {"source": "sim"}},
+                "folder": {
+                    "summary": "an image folder",
+                    "value": {
+                        "source": "/data/drive1",
+                        "rig": "/data/rig.yaml",
+                        "floor": "/data/floor.yaml",
+                    },
+                },
+            }
+        ),
+    ],
+    manager: ManagerDep,
+) -> RunPublic:
     """Start a run on ``source`` (sim | sim:PRESET | camera:N | push | video file | image folder).
     400 with the reason when the source, rig or floor cannot be used; 429 when
     ``GG_MAX_ACTIVE_RUNS`` runs are active."""

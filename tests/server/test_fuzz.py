@@ -15,6 +15,7 @@ fits the default suite (about a minute here).
 from __future__ import annotations
 
 import os
+from collections import Counter
 from pathlib import Path
 
 import httpx
@@ -22,12 +23,14 @@ import pytest
 
 schemathesis = pytest.importorskip("schemathesis")
 
+from groundgazer.floor import default_floor  # noqa: E402
 from server.settings import Settings  # noqa: E402
 from server.testing import (  # noqa: E402
     FakeSource,
     ServerThread,
     fake_app,
     fake_source_factory,
+    small_rig,
     write_rig_and_floor,
 )
 from tests.server.seeding import seed_run_into  # noqa: E402
@@ -40,7 +43,9 @@ FUZZ_EXAMPLES = int(os.environ.get("GG_FUZZ_EXAMPLES", "12"))
 def fuzz_sources(spec: str, **kwargs):
     """The fake sources; ``sim`` is a short fake drive (the real simulator renders for seconds)."""
     if spec == "sim" or spec.startswith("sim:"):
-        return FakeSource(3)
+        source = FakeSource(3)
+        source.rig, source.floor = small_rig(), default_floor()  # as the simulator brings its own
+        return source
     return fake_source_factory(spec, **kwargs)
 
 
@@ -112,6 +117,21 @@ CONFIG = schemathesis.Config.from_dict(
 schema = schemathesis.openapi.from_dict(_DOCUMENT, config=CONFIG)
 
 
+ANSWERS: Counter[tuple[str, int]] = Counter()  # (operation, status) of every fuzzed request
+
+
 @schema.parametrize()
 def test_the_fuzzer_finds_no_server_error_and_no_schema_violation(case, fuzzed_server):
-    case.call_and_validate(base_url=fuzzed_server.url)
+    response = case.call_and_validate(base_url=fuzzed_server.url)
+    ANSWERS[(f"{case.method} {case.path}", response.status_code)] += 1
+
+
+def test_the_fuzzer_got_through_to_the_writes():
+    """The token is sent, so state-changing routes answered with success, not only 401."""
+    if not ANSWERS:
+        pytest.skip("run with the fuzz cases above")
+    succeeded = {op for (op, code), n in ANSWERS.items() if 200 <= code < 300}
+    assert "POST /api/runs" in succeeded  # the document's example starts a run
+    assert {"POST /api/runs/{run_id}/stop", "DELETE /api/runs/{run_id}"} & succeeded
+    assert not [key for key in ANSWERS if key[1] >= 500]
+    assert not [key for key in ANSWERS if key[1] == 401]
