@@ -13,25 +13,34 @@ from sqlmodel import Session
 
 from server import crud
 from server.deps import ManagerDep, SessionDep, SettingsDep
+from server.errors import file_responses, refuse_websocket
 from server.messages import RunMessage
+from server.params import MAX_DB_INT, RunId
 from server.routes.runs import get_run_or_404
+from server.security import origin_error
 
 router = APIRouter(tags=["live"])
 
 
 @router.websocket("/ws/poses")
-async def pose_stream(websocket: WebSocket, run: Annotated[int | None, Query()] = None) -> None:
+async def pose_stream(
+    websocket: WebSocket, run: Annotated[int | None, Query(ge=1, le=MAX_DB_INT)] = None
+) -> None:
     """One JSON message per pose (the CSV fields + ``run_id``, ``type`` 'pose'), plus 'run',
     'reanchor' and 'event' messages (see ``server.messages``).  Without ``run``: the newest running run.
     The first message is the run's current state (type 'run') when the run is known."""
     app = websocket.app
     manager, hub = app.state.manager, app.state.hub
+    refused = origin_error(websocket, app.state.settings)
+    if refused is not None:
+        await refuse_websocket(websocket, refused)
+        return
     target = run if run is not None else manager.newest_running_id()
     first = None
     if target is not None:
         stored = await asyncio.to_thread(_load_run, app.state.engine, target)
         if stored is None:
-            await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=f"no run {target}")
+            await refuse_websocket(websocket, f"no run {target}")
             return
         first = RunMessage.of_run(stored)
     await websocket.accept()
@@ -72,10 +81,10 @@ async def _drain_incoming(websocket: WebSocket) -> None:
 @router.get(
     "/api/runs/{run_id}/live.jpg",
     response_class=Response,
-    responses={200: {"content": {"image/jpeg": {}}}},
+    responses=file_responses("image/jpeg"),
 )
 def live_jpeg(
-    run_id: int, session: SessionDep, settings: SettingsDep, manager: ManagerDep
+    run_id: RunId, session: SessionDep, settings: SettingsDep, manager: ManagerDep
 ) -> Response:
     """The newest frame with the detection overlay (encoded at most ``GG_LIVE_JPEG_MAX_HZ`` times a second).
     For a run that is not active: its newest kept frame."""
