@@ -69,7 +69,7 @@ class LocalizerConfig:
     max_predicted_sigma_m: float = 0.02
     # --- uncertainty (one sigma) of a measured pose: what the statistics of one frame cannot
     # see (print and calibration limits, residual bias), added in quadrature (docs/localizer.md)
-    sigma_floor_m: float = 0.000025
+    sigma_floor_m: float = 0.000012
     sigma_floor_deg: float = 0.005
     sigma_virtual_m: float = 0.0001  # crosshair from the vibration model / a fixed pixel
 

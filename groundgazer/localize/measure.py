@@ -271,6 +271,7 @@ def measure_frame(
             config,
             square_m=square_m,
             laser_heading=use_laser_heading,
+            forward_lattice_deg=heading_chessboard,
         )
     timings["crosshair"] = _ms(start)
     return FrameMeasurement(
@@ -302,9 +303,12 @@ def _uncertainty(
     *,
     square_m: float,
     laser_heading: bool,
+    forward_lattice_deg: float,
 ) -> tuple[np.ndarray, float]:
     """One-sigma covariance of the crosshair (squares^2) and of the heading (deg)."""
-    cov_h, sigma_rot = homography_uncertainty(corners, homography, rig.camera, centre)
+    cov_h, sigma_rot = homography_uncertainty(
+        corners, homography, rig.camera, centre, forward_lattice_deg=forward_lattice_deg
+    )
     if fit is not None:
         cov_point = crosshair_covariance(fit)
     else:  # vibration model, recent pixels or a virtual crosshair

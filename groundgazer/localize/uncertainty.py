@@ -6,7 +6,9 @@ Two independent parts, both in lattice units (squares) at the crosshair:
   residuals give the per-corner noise; the crosshair's leverage in the corner
   layout (an affine least-squares fit: 1/N + d' S^-1 d, d = crosshair minus the
   corners' centroid, S their scatter) says how much of it reaches the
-  crosshair.  The same fit gives the noise of the local grid direction, which is
+  crosshair.  Residuals beyond cornerSubPix's own noise say the floor is not
+  flat (or the lens model is off): that error is shared by neighbouring points,
+  does not average down, and is added whole.  The same fit gives the noise of the local grid direction, which is
   the chessboard heading's error.
 - the **laser lines**: each arm's line-centre scatter and sample count give the
   error of its offset at its centroid and of its direction; the offset error at
@@ -33,6 +35,14 @@ from groundgazer.localize.crosshair import LINE_SAMPLE_CORRELATION, CrosshairFit
 
 LINE_CORRELATION = LINE_SAMPLE_CORRELATION  # profiles per independent line-centre sample
 HOMOGRAPHY_FACTOR = 2.0  # variance of a homography fit relative to the affine model
+# Corner residuals beyond cornerSubPix's own noise mean the floor is no plane (a wavy mat, a
+# fold) or the lens model is off: an error that is the same for neighbouring points, so it
+# does not average down over the corners and reaches the crosshair about as large.
+# The camera looks at the crosshair from behind, so a height error moves it mostly forward
+# (about 0.8 of the height on the paper's mount) and hardly sideways; the heading turns with
+# the local slope.  Factors measured on the real preset's wavy mat (docs/localizer.md).
+CORNER_NOISE_PX = 0.25
+SURFACE_FORWARD, SURFACE_SIDEWAYS, SURFACE_TURN = 1.6, 0.5, 1.2
 
 
 def homography_uncertainty(
@@ -40,9 +50,13 @@ def homography_uncertainty(
     homography: LatticeHomography,
     camera: CameraModel,
     point_lattice: np.ndarray,
+    *,
+    forward_lattice_deg: float,
 ) -> tuple[np.ndarray, float]:
     """(2x2 covariance of ``point_lattice`` mapped through the fit, squares^2; one-sigma
-    error of the local grid direction, rad), from the inlier corners' residuals."""
+    error of the local grid direction, rad), from the inlier corners' residuals.
+    ``forward_lattice_deg``: the robot's forward direction in the lattice (the camera looks
+    along it, so an uneven floor moves the crosshair along it)."""
     lattice = np.asarray(corners.lattice, dtype=np.float64)
     n = len(lattice)
     dof = 2 * n - 8
@@ -71,6 +85,18 @@ def homography_uncertainty(
     # rotation of an affine fit x = A l + b: (dA10 - dA01) / 2, var(A_ij) = sigma^2 (S^-1)_jj
     scalar = 0.5 * float(np.trace(noise))
     sigma_rot = float(np.sqrt(HOMOGRAPHY_FACTOR * scalar * (S_inv[0, 0] + S_inv[1, 1]) / 4.0))
+    excess_px2 = max(0.0, homography.residual_px**2 - CORNER_NOISE_PX**2)
+    if excess_px2 > 0:  # not a plane: shared by neighbouring points, added whole
+        excess2 = excess_px2 * 0.5 * float(np.trace(J_inv @ J_inv.T))  # squares^2
+        a = np.deg2rad(forward_lattice_deg)
+        forward = np.array([np.cos(a), np.sin(a)])
+        sideways = np.array([-forward[1], forward[0]])
+        cov = cov + excess2 * (
+            SURFACE_FORWARD**2 * np.outer(forward, forward)
+            + SURFACE_SIDEWAYS**2 * np.outer(sideways, sideways)
+        )
+        lever2 = float(np.trace(S)) / n  # mean squared distance of the corners (squares^2)
+        sigma_rot = float(np.hypot(sigma_rot, SURFACE_TURN * np.sqrt(excess2 / lever2)))
     return cov, sigma_rot
 
 
