@@ -1,0 +1,126 @@
+"""The live push path never stores a confidently wrong pose, however many frames it drops.
+
+A robot pushes a simulated drive frame by frame with the frames' true times, faster than a
+deliberately slow localizer keeps up with, so the push source drops frames (the gaps of a busy
+machine; issue 9 measured poses kilometres off the floor marked ``tracked``).  Every stored pose
+that claims a square (anchored, measured or tracked) must be within 2 mm of the truth and on the
+floor; relative segments are revised once a marker anchors them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from functools import lru_cache
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from groundgazer.floor import save_floor
+from groundgazer.localize import Localizer
+from groundgazer.rig import save_rig
+from groundgazer.sim import Simulator, preset
+from server.app import create_app
+from server.settings import Settings
+from server.testing import wait_until
+
+FRAMES = 61
+
+
+@lru_cache(maxsize=1)
+def drive() -> tuple[Simulator, tuple[bytes, ...]]:
+    """The demo's drive (paper, seed 0) at half size: cheap to render, the same motion."""
+    sim = Simulator(
+        replace(preset("paper"), image_size=(960, 600), supersampling=2), seed=0, frames=FRAMES
+    )
+    frames = []
+    for k in range(FRAMES):
+        ok, data = cv2.imencode(".jpg", sim.render(k), [cv2.IMWRITE_JPEG_QUALITY, 92])
+        assert ok
+        frames.append(data.tobytes())
+    return sim, tuple(frames)
+
+
+class SlowLocalizer(Localizer):
+    """The real localizer, with a busy machine's extra latency per frame."""
+
+    delay_s = 0.2  # more than the 0.12 s between pushed frames: the queue overflows
+
+    def process(self, image, *, t=None, frame=None):
+        time.sleep(self.delay_s)
+        return super().process(image, t=t, frame=frame)
+
+
+@pytest.mark.parametrize("order", ["demo_lap", pytest.param("random_gaps", marks=pytest.mark.slow)])
+def test_a_slow_localizer_that_drops_pushed_frames_never_stores_a_wrong_square(
+    tmp_path, order: str
+) -> None:
+    sim, frames = drive()
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    save_rig(sim.rig, inputs / "rig.yaml")
+    save_floor(sim.floor, inputs / "floor.yaml")
+    if order == "demo_lap":  # the frames the demo's second lap processed (issue 9)
+        sent = [0, 11, 13, 15, 16, 18, 19, 21, 22, 23, 24, 25, 26, 27, 28, 29, 31, 32, 33, 34,
+                36, 37, 38, 39, 40, 42, 44, 45, 46, 47, 48, 49, 51, 52, 53, 55, 56, 57, 58, 59, 60]  # fmt: skip
+    else:
+        rng = np.random.default_rng(4)
+        sent, k = [], 0
+        while k < FRAMES:
+            sent.append(k)
+            k += int(rng.integers(1, 7))
+    settings = Settings(
+        data_dir=tmp_path / "data",
+        viser_enabled=False,
+        pose_flush_interval_s=0.05,
+        allowed_roots=[tmp_path],
+    )
+    app = create_app(settings, localizer_factory=lambda rig, floor: SlowLocalizer(rig, floor))
+    with TestClient(app) as client:
+        run = client.post(
+            "/api/runs",
+            json={
+                "source": "push",
+                "rig": str(inputs / "rig.yaml"),
+                "floor": str(inputs / "floor.yaml"),
+            },
+        )
+        assert run.status_code == 201, run.text
+        run_id = run.json()["id"]
+        for k in sent:  # pushed at the camera rate: the slow localizer falls behind
+            response = client.post(
+                f"/api/push/{run_id}/frames",
+                content=frames[k],
+                params={"t": round(k / sim.fps, 6)},
+            )
+            assert response.status_code == 202, response.text
+            time.sleep(1.0 / sim.fps)
+        wait_until(
+            lambda: (
+                client.get(f"/api/runs/{run_id}").json()["frames"]
+                + client.get(f"/api/runs/{run_id}").json()["dropped"]
+                >= len(sent)
+            ),
+            timeout_s=60,
+            what="every pushed frame processed or dropped",
+        )
+        stopped = client.post(f"/api/runs/{run_id}/stop").json()
+        poses = client.get(f"/api/runs/{run_id}/poses", params={"limit": 1000}).json()["data"]
+    assert stopped["dropped"] > 0, "the test needs frames dropped"
+    times = {round(k / sim.fps, 6): k for k in sent}
+    confident, good = 0, 0
+    width, height = sim.floor.size_m
+    for pose in poses:
+        if pose["x_m"] is None:
+            continue
+        truth = sim.truth(times[round(pose["t"], 6)])
+        error_mm = float(np.hypot(pose["x_m"] - truth.x_m, pose["y_m"] - truth.y_m) * 1000)
+        claims = pose["anchored"] and pose["status"] in ("measured", "tracked")
+        if claims:
+            confident += 1
+            assert error_mm < 2.0, (pose, error_mm)
+            assert 0 <= pose["x_m"] <= width and 0 <= pose["y_m"] <= height, pose
+            good += 1
+    assert confident >= 0.7 * len(poses), (confident, len(poses), stopped)
