@@ -102,6 +102,24 @@ def _label_values(clicks: np.ndarray, *, rig: Rig, floor: FloorMap, corners_worl
     return np.array(pose_from_identity(floor_clicks, np.asarray(corners_world_m, dtype=np.float64)))
 
 
+def propagate_uncertainty(
+    jacobian: np.ndarray, point_covariances_px2: Sequence[np.ndarray] | np.ndarray
+) -> tuple[float, float, float]:
+    """Standard deviation (x mm, y mm, theta deg) of a label whose four points P5, P1, P2, P3 have
+    independent errors with the given (2, 2) covariances in px^2 (first-order: J C J^T)."""
+    J = np.asarray(jacobian, dtype=np.float64)
+    C = np.asarray(point_covariances_px2, dtype=np.float64)
+    if J.shape != (3, 8):
+        raise ValueError(f"jacobian: expected shape (3, 8), got {J.shape}")
+    if C.shape != (4, 2, 2):
+        raise ValueError(f"point_covariances_px2: expected shape (4, 2, 2), got {C.shape}")
+    block = np.zeros((8, 8))
+    for k in range(4):
+        block[2 * k : 2 * k + 2, 2 * k : 2 * k + 2] = C[k]
+    sigma = np.sqrt(np.maximum(np.diag(J @ block @ J.T), 0.0))
+    return float(sigma[0] * 1000.0), float(sigma[1] * 1000.0), float(sigma[2])
+
+
 def click_uncertainty(jacobian: np.ndarray, *, sigma_px: float = 1.0) -> tuple[float, float, float]:
     """Standard deviation (x mm, y mm, theta deg) of a label whose 8 click coordinates each have
     independent Gaussian noise of ``sigma_px`` pixels (first-order propagation)."""

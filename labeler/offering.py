@@ -10,7 +10,9 @@ Order (each person sees every kept frame at most once, skipped frames not again)
    is scored in millimetres: max(position difference, heading difference x
    ``mm_per_deg``) (the default 2.5 mm per degree is the ratio of the paper's
    position and heading MAE).
-When none is left the offer has ``frame`` None and reason ``done``.
+Never a frame marked as impossible to label (``unlabelable``: laser invisible,
+blurred, occluded; marked by anyone), whoever asks.  When none is left the offer
+has ``frame`` None and reason ``done``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class OfferCounts:
     labeled_by_annotator: int
     skipped: int
     remaining: int  # frames this annotator could still be offered
+    unlabelable: int = 0  # frames marked as impossible to label (by anyone)
 
     def to_json(self) -> dict:
         return {
@@ -43,6 +46,7 @@ class OfferCounts:
             "labeled_by_annotator": self.labeled_by_annotator,
             "skipped": self.skipped,
             "remaining": self.remaining,
+            "unlabelable": self.unlabelable,
         }
 
 
@@ -132,29 +136,33 @@ def next_frame(
     *,
     annotator: str,
     skip: Collection[int] = (),
+    unlabelable: Collection[int] = (),
     estimates: Mapping[int, Pose] | None = None,
     mm_per_deg: float = MM_PER_DEG,
 ) -> FrameOffer:
-    """The frame to offer ``annotator`` next among ``kept`` (frame, t) pairs in run order."""
+    """The frame to offer ``annotator`` next among ``kept`` (frame, t) pairs in run order;
+    never one in ``skip`` (this annotator's session) or ``unlabelable`` (anyone's mark)."""
     groups = by_frame(records)
-    skip_set = set(skip)
+    marked = set(unlabelable)
+    skip_set = set(skip) - marked
     frames = [frame for frame, _ in kept]
     times = dict(kept)
     mine = {
         frame for frame, group in groups.items() if any(r.annotator == annotator for r in group)
     }
     labeled_indices = [index for index, frame in enumerate(frames) if frame in groups]
-    eligible = [f for f in frames if f not in mine and f not in skip_set]
+    eligible = [f for f in frames if f not in mine and f not in skip_set and f not in marked]
     counts = OfferCounts(
         kept=len(frames),
         labeled=sum(1 for f in frames if f in groups),
         labeled_by_annotator=sum(1 for f in frames if f in mine),
         skipped=sum(1 for f in frames if f in skip_set),
         remaining=len(eligible),
+        unlabelable=sum(1 for f in frames if f in marked),
     )
     for index in spread_order(len(frames), labeled_indices):
         frame = frames[index]
-        if frame not in skip_set:
+        if frame not in skip_set and frame not in marked:
             return FrameOffer(frame, times[frame], "unlabeled", None, counts)
     scored = [
         (frame_disagreement_mm(groups[f], (estimates or {}).get(f), mm_per_deg=mm_per_deg), f)

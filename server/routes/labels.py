@@ -1,5 +1,6 @@
-"""Labels: submit, edit, delete (with history), list, export, agreement, the next frame to label,
-and view <-> raw pixel conversion for clicks made in the undistorted or top-down view.
+"""Labels: submit, edit, delete (with history), list, export, agreement.  The labelling session
+(next frame, click refinement, unlabelable frames, view conversion) is ``server/routes/labeling.py``,
+included here.
 
 Geometry lives in ``labeler`` (no HTTP there); this module turns its results
 and refusals into HTTP: 201 with the computed pose, 422 with the geometry's
@@ -7,55 +8,79 @@ reason (``{"detail": reason, "field": input}``), 404 for an unknown run or a
 frame that is not a kept frame of the run, 409 for a stale edit (the body
 carries the current label).  State-changing routes need the API token
 (``RequireToken``) when one is configured.
+
+Assisted labels (the body's ``points``): every click is refined in the raw
+frame (``labeler.refine``); a point whose placement says ``use: refined`` enters
+the geometry refined, the others as clicked.  Both, with the zoom and view of
+each point, are stored (``label_point``), and the label's expected error from
+the refinement's residuals (``label_uncertainty``) is reported beside the
+1 px figure.
 """
 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
-from fastapi import APIRouter, Header, HTTPException, Query, status
+from fastapi import APIRouter, Header, HTTPException, Query, Request, status
 from fastapi.responses import JSONResponse, StreamingResponse
-from pydantic import Field
-from sqlmodel import Session, SQLModel
+from sqlmodel import Session
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import wrap_deg
 from groundgazer.poses import Pose
 from groundgazer.rig import Rig
-from groundgazer.views import VIEW_NAMES, ViewMap
+from groundgazer.views import VIEW_NAMES
 from labeler import (
     LabelRejected,
     agreement,
     click_uncertainty,
     label_jacobian,
     label_pose,
-    next_frame,
 )
-from server import crud
-from server.deps import ManagerDep, SessionDep
+from labeler.geometry import POINT_NAMES, LabelPose
+from labeler.label import propagate_uncertainty
+from labeler.refine import POINT_KIND, Refinement, refine_point
+from server.deps import ManagerDep, SessionDep, SettingsDep
 from server.label_models import (
     Label,
     LabelCreate,
+    LabelPoint,
     LabelPublic,
     LabelsPublic,
     LabelStatus,
+    LabelUncertainty,
+    PointPlacement,
     VersionConflict,
     delete_label,
-    kept_frames,
+    label_extras,
     label_records,
     labels_csv_lines,
     list_labels,
+    public_labels,
     save_label,
 )
-from server.models import FrameRecord, PoseRow
+from server.models import FrameRecord
+from server.routes import labeling
+from server.routes.label_common import (
+    estimate_of,
+    frame_image,
+    kept_frame_or_404,
+    parse_if_match,
+    rejected,
+    rig_and_floor_or_409,
+    unprocessable,
+)
 from server.routes.runs import get_run_or_404
 from server.security import RequireToken
+from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/api", tags=["labels"])
+router.include_router(labeling.router)
 
 CLICK_SIGMA_PX = (
     1.0  # the click noise the reported uncertainty assumes (the paper: "pixel accuracy")
@@ -65,54 +90,12 @@ CLICK_SIGMA_PX = (
 # --- helpers ----------------------------------------------------------------------------------------
 
 
-def rig_and_floor_or_409(manager, run_id: int) -> tuple[Rig, FloorMap]:
-    loaded = manager.rig_and_floor(run_id)
-    if loaded is None:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            detail=f"run {run_id} has no rig.yaml / floor.yaml in its folder",
-        )
-    return loaded
+def public(session: Session, label: Label) -> LabelPublic:
+    return public_labels(session, [label])[0]
 
 
-def kept_frame_or_404(session: Session, run_id: int, frame: int) -> FrameRecord:
-    record = crud.get_frame_record(session, run_id=run_id, frame=frame)
-    if record is None:
-        raise HTTPException(
-            status.HTTP_404_NOT_FOUND,
-            detail=f"frame {frame} is not a kept frame of run {run_id}: only kept frames can be labelled "
-            f"(GET /api/runs/{run_id}/frames lists them)",
-        )
-    return record
-
-
-def estimate_of(session: Session, run_id: int, frame: int) -> Pose | None:
-    row = session.get(PoseRow, (run_id, frame))
-    return None if row is None else crud.pose_from_row(row)
-
-
-def parse_if_match(value: str | None) -> int | None:
-    """``If-Match: "3"`` (or W/"3", or 3) -> 3; None when absent."""
-    if value is None:
-        return None
-    text = value.strip().removeprefix("W/").strip('"')
-    if not text.isdigit():
-        raise HTTPException(
-            status.HTTP_400_BAD_REQUEST,
-            detail=f'If-Match: expected a label version like "3", got {value!r}',
-        )
-    return int(text)
-
-
-def rejected(exc: LabelRejected) -> JSONResponse:
-    return JSONResponse(
-        status_code=status.HTTP_422_UNPROCESSABLE_CONTENT,
-        content={"detail": str(exc), "field": exc.field},
-    )
-
-
-def conflict(exc: VersionConflict) -> JSONResponse:
-    current = None if exc.current is None else exc.current.to_public().model_dump(mode="json")
+def conflict(session: Session, exc: VersionConflict) -> JSONResponse:
+    current = None if exc.current is None else public(session, exc.current).model_dump(mode="json")
     return JSONResponse(
         status_code=status.HTTP_409_CONFLICT, content={"detail": str(exc), "current": current}
     )
@@ -136,19 +119,77 @@ def difference(estimate: Pose | None, label: Label) -> dict | None:
     }
 
 
-def view_sizes(rig: Rig) -> dict[str, list[int]]:
-    sizes = {}
-    for name in VIEW_NAMES:
-        if name == "topdown" and rig.topdown is None:
-            continue
-        sizes[name] = list(ViewMap(name, rig).size)
-    return sizes
+@dataclass(frozen=True)
+class Computed:
+    """A label's pose from the points it uses, with its points' rows and both error figures."""
+
+    pose: LabelPose
+    points: list[LabelPoint]
+    uncertainty: LabelUncertainty
+
+    def response_points(self) -> list[dict]:
+        return [point.to_json() for point in self.points]
 
 
-def _compute(body: LabelCreate, *, rig: Rig, floor: FloorMap, estimate: Pose | None):
+def _placements(body: LabelCreate) -> list[PointPlacement]:
+    if body.points is not None:
+        return list(body.points)
+    return [PointPlacement(use="click", zoom=body.zoom, view=body.view)] * 4
+
+
+def _refinements(
+    body: LabelCreate, clicks: np.ndarray, image: np.ndarray | None, rig: Rig
+) -> list[Refinement | None]:
+    """Each click refined in the raw frame (None for a label without ``points``: the page from
+    before assisted labelling, or a script)."""
+    if body.points is None:
+        return [None] * 4
+    results: list[Refinement | None] = []
+    for name, click in zip(POINT_NAMES, clicks, strict=True):
+        if image is None:
+            results.append(None)
+        else:
+            results.append(refine_point(image, POINT_KIND[name], click, rig=rig))
+    return results
+
+
+def _compute(
+    body: LabelCreate,
+    *,
+    rig: Rig,
+    floor: FloorMap,
+    estimate: Pose | None,
+    image: np.ndarray | None,
+) -> Computed:
+    """The label from the points it uses; raises LabelRejected (the geometry's reason, or a point
+    that should use its refined position but has none)."""
+    clicks = np.vstack([np.asarray(body.crosshair_px)[None], np.asarray(body.corners_px)])
+    placements = _placements(body)
+    refinements = _refinements(body, clicks, image, rig)
+    used = clicks.copy()
+    covariances = []
+    rows = []
+    for k, (name, placement, refined) in enumerate(
+        zip(POINT_NAMES, placements, refinements, strict=True)
+    ):
+        where = "crosshair_px" if name == "P5" else "corners_px"
+        if placement.use == "refined":
+            if refined is None or not refined.ok:
+                reason = "the frame's image is missing" if refined is None else refined.reason
+                raise LabelRejected(
+                    f"{name} cannot be refined: {reason}; place it again, or keep the raw click (K)",
+                    field=where,
+                )
+            assert refined.refined_px is not None and refined.covariance_px2 is not None
+            used[k] = refined.refined_px
+            covariances.append(refined.covariance_px2)
+        else:
+            covariances.append(np.eye(2) * CLICK_SIGMA_PX**2)
+        if body.points is not None:
+            rows.append(_point_row(name, clicks[k], placement, refined, body.view))
     pose = label_pose(
-        body.crosshair_px,
-        body.corners_px,
+        used[0],
+        used[1:],
         rig=rig,
         floor=floor,
         estimate=estimate,
@@ -156,29 +197,83 @@ def _compute(body: LabelCreate, *, rig: Rig, floor: FloorMap, estimate: Pose | N
         corners_world_m=body.corners_world_m,
     )
     jacobian = label_jacobian(
-        body.crosshair_px,
-        body.corners_px,
-        rig=rig,
-        floor=floor,
-        corners_world_m=pose.corners_world_m,
+        used[0], used[1:], rig=rig, floor=floor, corners_world_m=pose.corners_world_m
     )
-    sx, sy, st = click_uncertainty(jacobian, sigma_px=CLICK_SIGMA_PX)
-    uncertainty = {
-        "sigma_px": CLICK_SIGMA_PX,
-        "x_mm": round(sx, 4),
-        "y_mm": round(sy, 4),
-        "theta_deg": round(st, 4),
+    click_x, click_y, click_theta = click_uncertainty(jacobian, sigma_px=CLICK_SIGMA_PX)
+    x_mm, y_mm, theta_deg = propagate_uncertainty(jacobian, covariances)
+    uncertainty = LabelUncertainty(
+        label_id=0,
+        run_id=0,
+        x_mm=x_mm,
+        y_mm=y_mm,
+        theta_deg=theta_deg,
+        click_sigma_px=CLICK_SIGMA_PX,
+        click_x_mm=click_x,
+        click_y_mm=click_y,
+        click_theta_deg=click_theta,
+    )
+    return Computed(pose, rows, uncertainty)
+
+
+def _point_row(
+    name: str, click: np.ndarray, placement: PointPlacement, refined: Refinement | None, view: str
+) -> LabelPoint:
+    ok = refined is not None and refined.ok
+    cov = refined.covariance_px2 if ok and refined is not None else None
+    return LabelPoint(
+        label_id=0,
+        run_id=0,
+        point=name,
+        kind=POINT_KIND[name],
+        click_u=float(click[0]),
+        click_v=float(click[1]),
+        refined_u=None
+        if not ok or refined is None or refined.refined_px is None
+        else float(refined.refined_px[0]),
+        refined_v=None
+        if not ok or refined is None or refined.refined_px is None
+        else float(refined.refined_px[1]),
+        cov_uu=None if cov is None else float(cov[0, 0]),
+        cov_uv=None if cov is None else float(cov[0, 1]),
+        cov_vv=None if cov is None else float(cov[1, 1]),
+        residual_px=None if not ok or refined is None else refined.residual_px,
+        refine_reason=None
+        if ok
+        else ("the frame's image is missing" if refined is None else refined.reason),
+        used=placement.use,
+        zoom=placement.zoom,
+        view=placement.view or view,
+    )
+
+
+def _uncertainty_json(uncertainty: LabelUncertainty) -> tuple[dict, dict]:
+    """(the 1 px figure as before, the expected error of the label as stored)."""
+    click = {
+        "sigma_px": uncertainty.click_sigma_px,
+        "x_mm": round(uncertainty.click_x_mm or 0.0, 4),
+        "y_mm": round(uncertainty.click_y_mm or 0.0, 4),
+        "theta_deg": round(uncertainty.click_theta_deg or 0.0, 4),
     }
-    return pose, uncertainty
+    expected = {
+        "x_mm": round(uncertainty.x_mm, 4),
+        "y_mm": round(uncertainty.y_mm, 4),
+        "theta_deg": round(uncertainty.theta_deg, 5),
+        "basis": "refined points: their fits' residuals; clicked points: "
+        f"{uncertainty.click_sigma_px:g} px",
+    }
+    return click, expected
 
 
 def _label_response(
-    label: Label, pose, uncertainty: dict, estimate: Pose | None, *, created: bool
+    session: Session, label: Label, computed: Computed, estimate: Pose | None, *, created: bool
 ) -> JSONResponse:
+    click, expected = _uncertainty_json(computed.uncertainty)
     content = {
-        "label": label.to_public().model_dump(mode="json"),
-        "pose": pose.to_json(),
-        "uncertainty": uncertainty,
+        "label": public(session, label).model_dump(mode="json"),
+        "pose": computed.pose.to_json(),
+        "uncertainty": click,
+        "expected": expected,
+        "points": computed.response_points(),
         "estimate": None if estimate is None else estimate.to_json(),
         "difference": difference(estimate, label),
     }
@@ -192,6 +287,8 @@ def _label_response(
 def _store(
     session: Session,
     manager,
+    request: Request,
+    settings: Settings,
     *,
     run_id: int,
     record: FrameRecord,
@@ -200,33 +297,34 @@ def _store(
     created: bool,
 ):
     if not body.annotator:
-        return JSONResponse(
-            status_code=422,
-            content={
-                "detail": "annotator: give your name (it is remembered in this browser)",
-                "field": "annotator",
-            },
+        return unprocessable(
+            "annotator: give your name (it is remembered in this browser)", "annotator"
         )
-    if body.view not in VIEW_NAMES:
-        return JSONResponse(
-            status_code=422,
-            content={
-                "detail": f"view: expected one of {', '.join(VIEW_NAMES)}, got {body.view!r}",
-                "field": "view",
-            },
-        )
+    for view in [body.view, *(p.view for p in body.points or () if p.view is not None)]:
+        if view not in VIEW_NAMES:
+            return unprocessable(
+                f"view: expected one of {', '.join(VIEW_NAMES)}, got {view!r}", "view"
+            )
     rig, floor = rig_and_floor_or_409(manager, run_id)
     estimate = estimate_of(session, run_id, record.frame)
+    image = frame_image(request, settings, record) if body.points is not None else None
     try:
-        pose, uncertainty = _compute(body, rig=rig, floor=floor, estimate=estimate)
+        computed = _compute(body, rig=rig, floor=floor, estimate=estimate, image=image)
     except LabelRejected as exc:
         return rejected(exc)
     try:
         label = save_label(
-            session, run_id=run_id, frame=record, body=body, pose=pose, expected_version=expected
+            session,
+            run_id=run_id,
+            frame=record,
+            body=body,
+            pose=computed.pose,
+            expected_version=expected,
+            points=computed.points,
+            uncertainty=computed.uncertainty,
         )
     except VersionConflict as exc:
-        return conflict(exc)
+        return conflict(session, exc)
     log.info(
         "run %s frame %s: label %s by %s (v%s)",
         run_id,
@@ -235,7 +333,7 @@ def _store(
         label.annotator,
         label.version,
     )
-    return _label_response(label, pose, uncertainty, estimate, created=created)
+    return _label_response(session, label, computed, estimate, created=created)
 
 
 # --- labels ---------------------------------------------------------------------------------------
@@ -246,7 +344,9 @@ def create_label(
     run_id: int,
     frame: int,
     body: LabelCreate,
+    request: Request,
     session: SessionDep,
+    settings: SettingsDep,
     manager: ManagerDep,
     if_match: Annotated[str | None, Header()] = None,
 ):
@@ -257,7 +357,15 @@ def create_label(
         body.expected_version if body.expected_version is not None else parse_if_match(if_match)
     )
     return _store(
-        session, manager, run_id=run_id, record=record, body=body, expected=expected, created=True
+        session,
+        manager,
+        request,
+        settings,
+        run_id=run_id,
+        record=record,
+        body=body,
+        expected=expected,
+        created=True,
     )
 
 
@@ -282,7 +390,7 @@ def require_active(label: Label) -> None:
 
 @router.get("/labels/{label_id}", response_model=LabelPublic)
 def read_label(label_id: int, session: SessionDep):
-    return get_label_or_404(session, label_id).to_public()
+    return public(session, get_label_or_404(session, label_id))
 
 
 @router.get("/labels/{label_id}/history", response_model=LabelsPublic)
@@ -292,14 +400,16 @@ def label_history(label_id: int, session: SessionDep):
     rows = list_labels(
         session, run_id=label.run_id, frame=label.frame, annotator=label.annotator, history=True
     )
-    return LabelsPublic(data=[r.to_public() for r in rows], count=len(rows))
+    return LabelsPublic(data=public_labels(session, rows), count=len(rows))
 
 
 @router.put("/labels/{label_id}", dependencies=[RequireToken])
 def edit_label(
     label_id: int,
     body: LabelCreate,
+    request: Request,
     session: SessionDep,
+    settings: SettingsDep,
     manager: ManagerDep,
     if_match: Annotated[str | None, Header()] = None,
 ):
@@ -324,6 +434,8 @@ def edit_label(
     return _store(
         session,
         manager,
+        request,
+        settings,
         run_id=label.run_id,
         record=record,
         body=body,
@@ -345,7 +457,7 @@ def remove_label(
             status.HTTP_409_CONFLICT,
             detail=f"label {label.id} is version {label.version}, not {expected}: reload",
         )
-    return delete_label(session, label=label).to_public()
+    return public(session, delete_label(session, label=label))
 
 
 @router.get("/runs/{run_id}/labels", response_model=LabelsPublic)
@@ -357,21 +469,22 @@ def run_labels(
 ):
     get_run_or_404(session, run_id)
     rows = list_labels(session, run_id=run_id, annotator=annotator, history=history)
-    return LabelsPublic(data=[r.to_public() for r in rows], count=len(rows))
+    return LabelsPublic(data=public_labels(session, rows), count=len(rows))
 
 
 @router.get("/runs/{run_id}/frames/{frame}/labels", response_model=LabelsPublic)
 def frame_labels(run_id: int, frame: int, session: SessionDep, history: bool = False):
     get_run_or_404(session, run_id)
     rows = list_labels(session, run_id=run_id, frame=frame, history=history)
-    return LabelsPublic(data=[r.to_public() for r in rows], count=len(rows))
+    return LabelsPublic(data=public_labels(session, rows), count=len(rows))
 
 
 @router.get("/runs/{run_id}/labels.csv")
 def run_labels_csv(run_id: int, session: SessionDep, history: bool = False):
     """Active labels (``history=true``: every version) as CSV: metres, degrees, clicks in raw pixels."""
     get_run_or_404(session, run_id)
-    lines = labels_csv_lines(list_labels(session, run_id=run_id, history=history))
+    labels = list_labels(session, run_id=run_id, history=history)
+    lines = labels_csv_lines(labels, *label_extras(session, labels))
     return StreamingResponse(
         iter(lines),
         media_type="text/csv",
@@ -389,117 +502,3 @@ def run_agreement(
         "run_id": run_id,
         **agreement(label_records(session, run_id=run_id)).to_json(worst=worst),
     }
-
-
-# --- labeling session ---------------------------------------------------------------------------------
-
-
-def _parse_skip(skip: str) -> set[int]:
-    try:
-        return {int(part) for part in skip.split(",") if part.strip()}
-    except ValueError:
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            detail=f"skip: expected frame numbers separated by commas, got {skip!r}",
-        ) from None
-
-
-@router.get("/runs/{run_id}/labeling/next")
-def labeling_next(
-    run_id: int,
-    session: SessionDep,
-    manager: ManagerDep,
-    annotator: Annotated[str, Query(max_length=100)] = "",
-    skip: str = "",
-):
-    """The frame to offer ``annotator`` next (unlabelled frames spread over the run first, then the largest
-    disagreements), with progress counts and the views it can be shown in.  ``frame`` is null when done."""
-    get_run_or_404(session, run_id)
-    records = label_records(session, run_id=run_id)
-    labeled = sorted({r.frame for r in records})
-    estimates = {f: p for f in labeled if (p := estimate_of(session, run_id, f)) is not None}
-    offer = next_frame(
-        kept_frames(session, run_id=run_id),
-        records,
-        annotator=annotator.strip(),
-        skip=_parse_skip(skip),
-        estimates=estimates,
-    )
-    return {
-        "run_id": run_id,
-        **offer.to_json(),
-        **_frame_info(session, manager, run_id, offer.frame),
-    }
-
-
-@router.get("/runs/{run_id}/labeling/frames/{frame}")
-def labeling_frame(run_id: int, frame: int, session: SessionDep, manager: ManagerDep):
-    """One kept frame for the labeler: time, image URL, views and sizes, its active labels."""
-    get_run_or_404(session, run_id)
-    record = kept_frame_or_404(session, run_id, frame)
-    return {
-        "run_id": run_id,
-        "frame": frame,
-        "t": record.t,
-        **_frame_info(session, manager, run_id, frame),
-    }
-
-
-def _frame_info(session: Session, manager, run_id: int, frame: int | None) -> dict:
-    if frame is None:
-        return {"image_url": None, "views": {}, "labels": []}
-    loaded = manager.rig_and_floor(run_id)
-    return {
-        "image_url": f"/api/runs/{run_id}/frames/{frame}.jpg",
-        "views": {} if loaded is None else view_sizes(loaded[0]),
-        "square_size_m": None if loaded is None else loaded[1].square_size_m,
-        "labels": [
-            r.to_public().model_dump(mode="json")
-            for r in list_labels(session, run_id=run_id, frame=frame)
-        ],
-    }
-
-
-# --- view <-> raw pixels --------------------------------------------------------------------------------
-
-
-class PointsIn(SQLModel):
-    points: Annotated[
-        list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(max_length=10000)
-    ]
-
-
-def _convert(
-    run_id: int, view: str, body: PointsIn, session: Session, manager, *, to_raw: bool
-) -> dict:
-    get_run_or_404(session, run_id)
-    if view not in VIEW_NAMES:
-        raise HTTPException(
-            status.HTTP_404_NOT_FOUND,
-            detail=f"view {view!r}: expected one of {', '.join(VIEW_NAMES)}",
-        )
-    rig, _ = rig_and_floor_or_409(manager, run_id)
-    try:
-        view_map = ViewMap(view, rig)
-    except Exception as exc:  # a rig without a top-down section has no topdown view
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(exc)) from None
-    points = np.asarray(body.points, dtype=np.float64).reshape(-1, 2)
-    mapped = view_map.to_raw(points) if to_raw else view_map.from_raw(points)
-    return {
-        "view": view,
-        "points": [
-            [float(u), float(v)] if np.all(np.isfinite([u, v])) else None for u, v in mapped
-        ],
-    }
-
-
-@router.post("/runs/{run_id}/views/{view}/to-raw", dependencies=[RequireToken])
-def view_to_raw(run_id: int, view: str, body: PointsIn, session: SessionDep, manager: ManagerDep):
-    """View pixels -> raw-frame pixels (exact, through the run's rig); null where the view shows no camera pixel."""
-    return _convert(run_id, view, body, session, manager, to_raw=True)
-
-
-@router.post("/runs/{run_id}/views/{view}/from-raw", dependencies=[RequireToken])
-def view_from_raw(run_id: int, view: str, body: PointsIn, session: SessionDep, manager: ManagerDep):
-    """Raw-frame pixels -> view pixels (to draw stored clicks over another view)."""
-    return _convert(run_id, view, body, session, manager, to_raw=False)

@@ -30,7 +30,7 @@ from groundgazer.poses import Pose
 from labeler import agreement, consensus_poses
 from server import crud
 from server.deps import ManagerDep, SessionDep
-from server.label_models import label_records
+from server.label_models import active_marks, label_records, unlabelable_counts
 from server.models import PoseRow
 from server.routes.runs import get_run_or_404
 
@@ -106,6 +106,8 @@ def run_score(run_id: int, session: SessionDep, manager: ManagerDep):
             for name, values in PAPER_TABLE_I.items()
         },
         "agreement": agreement(score.records).to_json(worst=WORST_COUNT),
+        # kept frames someone marked as impossible to label (laser invisible, blurred, ...)
+        "unlabelable": unlabelable_counts(active_marks(session, run_id=run_id)),
         "worst": worst,
         "frames": _frames_json(score.errors),
         "links": {

@@ -70,4 +70,25 @@ def test_offer_json_has_frame_time_and_counts():
         "labeled_by_annotator": 0,
         "skipped": 0,
         "remaining": 9,
+        "unlabelable": 0,
     }
+
+
+def test_frames_marked_unlabelable_are_offered_to_nobody_and_counted():
+    marked = [40, 20]
+    for annotator, records in (("ana", []), ("ben", [rec(30, "ana")])):
+        seen = []
+        skip: list[int] = []
+        while (
+            offer := next_frame(KEPT, records, annotator=annotator, skip=skip, unlabelable=marked)
+        ).frame is not None:
+            seen.append(offer.frame)
+            skip.append(offer.frame)
+        assert seen and not set(seen) & set(marked)
+        assert offer.counts.unlabelable == 2
+    # a marked frame someone labelled earlier is not offered for a second opinion either
+    records = [rec(40, "ana"), rec(40, "ben", x=1.01)]
+    offer = next_frame(
+        KEPT, records, annotator="cleo", skip=[f for f, _ in KEPT if f != 40], unlabelable=[40]
+    )
+    assert offer.frame is None and offer.counts.remaining == 0
