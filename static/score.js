@@ -41,6 +41,10 @@ function renderTable(score) {
   $("stat-labels").textContent = String(score.n_labels);
   $("stat-coverage").textContent = score.table.coverage === null ? "—" : `${(score.table.coverage * 100).toFixed(1)}%`;
   $("stat-wrong").textContent = String(score.table.wrong_squares);
+  const marks = score.unlabelable || { frames: 0, by_reason: {} };
+  $("stat-unlabelable").textContent = String(marks.frames);
+  $("stat-unlabelable").parentElement.title = Object.entries(marks.by_reason)
+    .filter(([, n]) => n).map(([reason, n]) => `${reason.replace("_", " ")}: ${n}`).join(", ") || "no frame marked";
   const links = score.links;
   $("links").innerHTML = [
     [links.errors_csv, "per-frame errors (CSV)"],

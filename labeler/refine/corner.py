@@ -184,7 +184,7 @@ def edge_directions(smoothed: np.ndarray, q: np.ndarray, radius: float) -> list[
     values = sample(smoothed, ring).astype(np.float64)
     if not np.all(np.isfinite(values)):
         return None
-    values -= np.median(values)
+    values -= (values.max() + values.min()) / 2.0  # mid-level: sectors need not be equal
     following = np.roll(values, -1)
     where = np.flatnonzero(np.sign(values) != np.sign(following))
     if len(where) != 4:

@@ -1,29 +1,48 @@
 // GroundGazer labeler entry point: click the crosshair centre (P5) and three corners of its square (P1, P2, P3).
-// Wires keyboard shortcuts and the panel's controls, then opens the run/frame from the URL.
+// Wires keyboard shortcuts (and the help overlay, ?), the panel's controls and the browser history, then
+// opens the run/frame from the URL.
 
-import "./pointer.js";
-import { TOKEN_KEY, NAME_KEY, $, state } from "./state.js";
-import { afterPointsChanged, select, showMessage, updatePanel } from "./panel.js";
-import { nudge, pushHistory, redo, resetPoints, undo } from "./points.js";
-import { cycleView, loadRuns, nextFrame, noFrame, openFrame, reveal, selectRun, setView, submit } from "./session.js";
-import { draw, fit, resizeCanvas, viewerEl, viewerSize, zoomAt } from "./viewer.js";
+import { countInput } from "./pointer.js";
+import { NAME_KEY, TOKEN_KEY, $, state } from "./state.js";
+import { afterPointsChanged, clearRefusalFor, select, showMessage, updatePanel } from "./panel.js";
+import { nudge, pushHistory, redo, removePoint, resetPoints, toggleUse, undo } from "./points.js";
+import {
+  cycleView, loadRuns, markUnlabelable, nextFrame, noFrame, openFrame, previous, reveal, selectRun, setView, submit, toggleMarkMenu,
+} from "./session.js";
+import { draw, fit, resizeCanvas, toggleDetail, viewerEl, zoomAnchor, zoomAt } from "./viewer.js";
 
-document.addEventListener("keydown", (event) => {
+function toggleHelp(open = null) {
+  const help = $("help");
+  help.hidden = open === null ? !help.hidden : !open;
+}
+
+function handleKey(event) {
   const tag = (event.target && event.target.tagName) || "";
   if (["INPUT", "SELECT", "TEXTAREA"].includes(tag)) {
     if (event.key === "Escape") event.target.blur();
-    return;
+    return false;
   }
-  if ((tag === "BUTTON" || tag === "SUMMARY") && (event.key === "Enter" || event.key === " ")) return; // the control's own action
+  if ((tag === "BUTTON" || tag === "SUMMARY") && (event.key === "Enter" || event.key === " ")) return false; // the control's own action
   const ctrl = event.ctrlKey || event.metaKey;
   const key = event.key;
-  let handled = true;
+  if (key === "?" || (key === "/" && event.shiftKey)) { toggleHelp(); return true; }
+  if (key === "Escape") {
+    toggleHelp(false);
+    toggleMarkMenu(false);
+    state.armed = null;
+    afterPointsChanged();
+    return true;
+  }
+  if (!$("mark-menu").hidden && ["1", "2", "3", "4"].includes(key)) {
+    markUnlabelable(Number(key) - 1);
+    return true;
+  }
   if (ctrl && (key === "z" || key === "Z")) {
     if (event.shiftKey) redo(); else undo();
   } else if (ctrl && (key === "y" || key === "Y")) {
     redo();
   } else if (ctrl) {
-    handled = false;
+    return false;
   } else if (["1", "2", "3", "4"].includes(key)) {
     select(Number(key) - 1, true);
   } else if (key.startsWith("Arrow")) {
@@ -33,34 +52,39 @@ document.addEventListener("keydown", (event) => {
     submit();
   } else if (key === "n" || key === "N") {
     nextFrame();
+  } else if (key === "p" || key === "P") {
+    previous();
   } else if (key === "s" || key === "S") {
     nextFrame({ skipCurrent: true });
+  } else if (key === "u" || key === "U") {
+    toggleMarkMenu();
+  } else if (key === "k" || key === "K") {
+    toggleUse();
   } else if (key === "r" || key === "R") {
     reveal();
   } else if (key === "v" || key === "V") {
     cycleView();
   } else if (key === "f" || key === "F") {
     fit();
+  } else if (key === "z" || key === "Z") {
+    toggleDetail();
   } else if (key === "+" || key === "=") {
-    const [cw, ch] = viewerSize();
-    zoomAt(cw / 2, ch / 2, 1.5);
-  } else if (key === "-") {
-    const [cw, ch] = viewerSize();
-    zoomAt(cw / 2, ch / 2, 1 / 1.5);
-  } else if (key === "Escape") {
-    state.armed = null;
-    afterPointsChanged();
+    zoomAt(...zoomAnchor(), 2);
+  } else if (key === "-" || key === "_") {
+    zoomAt(...zoomAnchor(), 0.5);
   } else if (key === "Delete" || key === "Backspace") {
-    if (state.points[state.selected].view || state.points[state.selected].raw) {
-      pushHistory();
-      state.points[state.selected] = { raw: null, view: null, seq: state.points[state.selected].seq + 1 };
-      state.armed = state.selected;
-      afterPointsChanged();
-    }
+    removePoint(state.selected);
   } else {
-    handled = false;
+    return false;
   }
-  if (handled) event.preventDefault();
+  return true;
+}
+
+document.addEventListener("keydown", (event) => {
+  if (handleKey(event)) {
+    event.preventDefault();
+    if (!["Shift", "Control", "Meta", "Alt"].includes(event.key)) countInput("keys");
+  }
 });
 
 // ---------------------------------------------------------------------------------------- wiring
@@ -75,16 +99,26 @@ $("clear-btn").addEventListener("click", () => {
   const editing = state.editing;
   resetPoints();
   state.editing = editing;
+  clearRefusalFor(null);
   afterPointsChanged();
 });
 $("submit-btn").addEventListener("click", () => submit());
 $("skip-btn").addEventListener("click", () => nextFrame({ skipCurrent: true }));
 $("next-btn").addEventListener("click", () => nextFrame());
+$("prev-btn").addEventListener("click", previous);
+$("mark-btn").addEventListener("click", () => toggleMarkMenu());
+$("mark-menu").addEventListener("click", (event) => {
+  const button = event.target.closest("button[data-reason]");
+  if (button) markUnlabelable(Number(button.dataset.reason));
+});
+$("help-btn").addEventListener("click", () => toggleHelp());
+$("help").addEventListener("click", (event) => { if (event.target.id === "help" || event.target.closest(".help-close")) toggleHelp(false); });
 $("reveal-btn").addEventListener("click", reveal);
+$("square-input").addEventListener("input", () => clearRefusalFor(null));
 $("annotator").addEventListener("change", (event) => {
   state.annotator = event.target.value.trim();
   try { localStorage.setItem(NAME_KEY, state.annotator); } catch { /* private mode */ }
-  if (state.annotator && state.runId && !state.frame) nextFrame();
+  if (state.annotator && state.runId && !state.frame) nextFrame({ first: true });
 });
 $("token").addEventListener("change", (event) => {
   try { localStorage.setItem(TOKEN_KEY, event.target.value.trim()); } catch { /* private mode */ }
@@ -92,8 +126,13 @@ $("token").addEventListener("change", (event) => {
 });
 $("run-select").addEventListener("change", (event) => {
   selectRun(event.target.value);
-  history.replaceState(null, "", `/label?run=${state.runId}`);
-  nextFrame();
+  nextFrame({ first: true });
+});
+// Back / Forward move between the frames of this session and stay in the labeler
+window.addEventListener("popstate", (event) => {
+  const entry = event.state;
+  if (!entry || entry.frame === undefined || String(entry.run) !== String(state.runId)) return;
+  openFrame(entry.frame, { how: "history", index: entry.index });
 });
 new ResizeObserver(() => { resizeCanvas(); draw(); }).observe(viewerEl);
 
@@ -115,8 +154,8 @@ async function main() {
     return;
   }
   const frame = params.get("frame");
-  if (frame !== null && String(runId) === params.get("run")) await openFrame(Number(frame));
-  else await nextFrame();
+  if (frame !== null && String(runId) === params.get("run")) await openFrame(Number(frame), { how: "first" });
+  else await nextFrame({ first: true });
 }
 
 main();

@@ -1,13 +1,18 @@
 // Mouse/pen input on the canvas: click to place the armed point, drag a point, drag to pan, wheel to zoom.
+// Every input on a frame is counted (state.inputs), so the page can say what a label cost.
 
 import { afterPointsChanged } from "./panel.js";
 import { firstUnplaced, pushHistory, setPoint, snapshot } from "./points.js";
-import { state } from "./state.js";
+import { WHEEL_NOTCH, state } from "./state.js";
 import { canvas, draw, hitTest, toImage, viewerEl, zoomAt } from "./viewer.js";
 
 function pointerPos(event) {
   const rect = canvas.getBoundingClientRect();
   return { x: event.clientX - rect.left, y: event.clientY - rect.top };
+}
+
+export function countInput(kind, amount = 1) {
+  if (state.inputs) state.inputs[kind] = (state.inputs[kind] || 0) + amount;
 }
 
 canvas.addEventListener("pointerdown", (event) => {
@@ -36,9 +41,10 @@ canvas.addEventListener("pointermove", (event) => {
       state.history.push(drag.before); // one undo step per drag
       state.future = [];
     }
-    state.points[drag.index].view = toImage(pos.x, pos.y);
-    state.points[drag.index].raw = null;
-    state.points[drag.index].seq += 1;
+    const point = state.points[drag.index];
+    point.view = toImage(pos.x, pos.y); // the click follows the pointer; refined on release
+    point.refined = null;
+    point.use = "refined";
   } else if (drag && (drag.kind === "click" || drag.kind === "pan")) {
     if (Math.hypot(pos.x - drag.start.x, pos.y - drag.start.y) > 4) drag.moved = true;
     if (drag.moved || drag.kind === "pan") {
@@ -59,13 +65,23 @@ canvas.addEventListener("pointerup", (event) => {
   if (!drag) return;
   const pos = pointerPos(event);
   if (drag.kind === "point") {
-    if (drag.moved) setPoint(drag.index, toImage(pos.x, pos.y));
+    if (drag.moved) {
+      countInput("drags");
+      setPoint(drag.index, toImage(pos.x, pos.y));
+    } else {
+      countInput("clicks"); // selected the point
+    }
   } else if (drag.kind === "click" && !drag.moved && state.armed !== null) {
+    countInput("clicks");
     pushHistory();
     const index = state.armed;
     setPoint(index, toImage(pos.x, pos.y));
     state.selected = index;
     state.armed = firstUnplaced();
+  } else if (drag.moved) {
+    countInput("drags"); // a pan
+  } else {
+    countInput("clicks");
   }
   afterPointsChanged();
 });
@@ -79,8 +95,12 @@ canvas.addEventListener("wheel", (event) => {
   if (!state.image) return;
   event.preventDefault();
   const pos = pointerPos(event);
+  state.cursor = pos;
   const delta = event.deltaMode === 1 ? event.deltaY * 33 : event.deltaY;
-  zoomAt(pos.x, pos.y, Math.exp(-delta * 0.0015));
+  // one notch (100) doubles or halves the zoom: the whole frame to 16x in 5 notches
+  const clamped = Math.max(-3 * WHEEL_NOTCH, Math.min(3 * WHEEL_NOTCH, delta));
+  countInput("wheel", Math.abs(clamped) / WHEEL_NOTCH);
+  zoomAt(pos.x, pos.y, 2 ** (-clamped / WHEEL_NOTCH));
 }, { passive: false });
 
 canvas.addEventListener("contextmenu", (event) => event.preventDefault());

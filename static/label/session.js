@@ -1,11 +1,16 @@
-// The labelling session against the API: runs, annotator, next frame, views, submit and reveal.
-// Blind mode: the estimate is never shown before submitting.
+// The labelling session against the API: runs, annotator, next / previous frame (the browser history
+// holds the frames shown, so Back stays in the labeler), views, submit, "cannot be labelled" marks
+// and reveal.  Blind mode: the estimate is never shown before submitting.
 
 import { request as call, detailText as reason } from "../js/api.js";
-import { handleAuth, setProgress, showMessage, updatePanel, afterPointsChanged } from "./panel.js";
-import { refreshViewCoords, resetPoints } from "./points.js";
-import { $, VIEWS, state } from "./state.js";
-import { fit, viewerEl } from "./viewer.js";
+import { afterPointsChanged, handleAuth, previousFrame, setProgress, showMessage, showRefusal, updatePanel } from "./panel.js";
+import { isPlaced, pointsFromLabel, refreshViewCoords, resetPoints, usesRefined } from "./points.js";
+import { $, UNLABELABLE, VIEWS, state } from "./state.js";
+import { fit, overview, viewerEl } from "./viewer.js";
+
+function row(key, value) {
+  return `<dt>${key}</dt><dd>${value}</dd>`;
+}
 
 export function showResult(data) {
   state.lastResult = data;
@@ -15,16 +20,20 @@ export function showResult(data) {
   $("result-frame").textContent = `· frame ${data.label.frame} v${data.label.version}`;
   const pose = data.pose;
   const u = data.uncertainty;
+  const e = data.expected;
+  const refined = (data.points || []).filter((p) => p.used === "refined").map((p) => p.point);
   const rows = [
     ["x", `${(pose.x_m * 1000).toFixed(2)} mm`],
     ["y", `${(pose.y_m * 1000).toFixed(2)} mm`],
     ["θ", `${pose.theta_deg.toFixed(3)}°`],
     ["square", `${pose.square[0]}, ${pose.square[1]}`],
     ["shape residual", `${pose.residual_mm.toFixed(2)} mm`],
+    ["expected error", e ? `${e.x_mm.toFixed(3)} / ${e.y_mm.toFixed(3)} mm, ${e.theta_deg.toFixed(3)}°` : "—"],
     ["±1 px clicks", `${u.x_mm.toFixed(2)} / ${u.y_mm.toFixed(2)} mm, ${u.theta_deg.toFixed(2)}°`],
+    ["refined", refined.length ? refined.join(" ") : "none (raw clicks)"],
   ];
   if (pose.p2_along === "y") rows.push(["note", "P2 followed a y-line"]);
-  $("result-pose").innerHTML = rows.map(([k, v]) => `<dt>${k}</dt><dd>${v}</dd>`).join("");
+  $("result-pose").innerHTML = rows.map(([k, v]) => row(k, v)).join("");
 }
 
 export function reveal() {
@@ -35,7 +44,7 @@ export function reveal() {
   const d = data.difference;
   $("result-diff").innerHTML = d
     ? [["Δx", `${d.dx_mm.toFixed(2)} mm`], ["Δy", `${d.dy_mm.toFixed(2)} mm`], ["distance", `${d.distance_mm.toFixed(2)} mm`], ["Δθ", `${d.dtheta_deg.toFixed(3)}°`]]
-      .map(([k, v]) => `<dt>${k}</dt><dd>${v}</dd>`).join("")
+      .map(([k, v]) => row(k, v)).join("")
     : `<dt>estimate</dt><dd>none for this frame</dd>`;
 }
 
@@ -57,7 +66,13 @@ export function setViewButtons() {
   }
 }
 
-export async function showFrame(info, startedAt) {
+function frameUrl(frame) {
+  return `/label?run=${state.runId}&frame=${frame}`;
+}
+
+/** Put ``info`` on screen.  ``how``: "new" (pushed onto the browser history), "history" (Back /
+ * Forward / P: the history entry at ``index``), "first" (replaces the labeler's entry). */
+export async function showFrame(info, startedAt, { how = "new", index = null } = {}) {
   const token = ++state.loadToken;
   state.frame = info;
   resetPoints();
@@ -69,16 +84,32 @@ export async function showFrame(info, startedAt) {
   const mine = (info.labels || []).find((l) => l.annotator === state.annotator);
   if (mine) {
     state.editing = { id: mine.id, version: mine.version };
-    state.points = [mine.crosshair_px, ...mine.corners_px].map((raw) => ({ raw, view: null, seq: 0 }));
+    state.points = pointsFromLabel(mine);
     state.armed = null;
     state.selected = 0;
+  }
+  const marks = info.unlabelable || [];
+  $("marked-note").hidden = !marks.length;
+  if (marks.length) {
+    $("marked-note").textContent = `Marked as not labelable (${marks.map((m) => `${m.reason.replace("_", " ")} by ${m.annotator}`).join("; ")}).`;
+  }
+  if (how === "history") {
+    state.visitIndex = index;
+  } else {
+    state.visited = state.visited.slice(0, state.visitIndex + 1);
+    state.visited.push(info.frame);
+    state.visitIndex = state.visited.length - 1;
+    const entry = { frame: info.frame, index: state.visitIndex, run: state.runId };
+    if (how === "first") history.replaceState(entry, "", frameUrl(info.frame));
+    else history.pushState(entry, "", frameUrl(info.frame));
   }
   updatePanel();
   await loadView(token, true);
   if (token !== state.loadToken) return;
   state.shownFrame = info.frame;
+  state.inputs = { clicks: 0, keys: 0, wheel: 0, drags: 0 };
+  updatePanel();
   if (startedAt !== undefined) window.labelerStats.nextFrameMs.push(performance.now() - startedAt);
-  history.replaceState(null, "", `/label?run=${state.runId}&frame=${info.frame}`);
   viewerEl.focus({ preventScroll: true });
 }
 
@@ -93,11 +124,12 @@ export async function loadView(token = state.loadToken, refit = false) {
     state.imageSize = [img.naturalWidth, img.naturalHeight];
     state.shownView = state.view;
     $("viewer-empty").hidden = true;
-    state.points.forEach((p) => { p.view = null; });
+    state.points.forEach((p) => { p.view = null; if (p.refined) p.refined.view = null; });
     await refreshViewCoords();
     if (viewToken !== state.viewToken) return;
     const placed = state.points.filter((p) => p.view).map((p) => p.view);
-    if (refit || placed.length) fit(placed.length ? placed : null);
+    if (placed.length) fit(placed);
+    else if (refit) overview(); // opens on the crosshair's neighbourhood: all four points in view
     afterPointsChanged();
   } catch {
     showMessage("error", `Could not load frame ${state.frame.frame} (${state.view} view).`);
@@ -115,43 +147,58 @@ export function noFrame(text) {
   $("viewer-empty").querySelector("p").textContent = text;
   $("frame-number").textContent = "—";
   $("frame-time").textContent = "";
+  $("marked-note").hidden = true;
   resetPoints();
   afterPointsChanged();
 }
 
-export async function nextFrame({ skipCurrent = false } = {}) {
-  if (!state.runId) return;
-  if (!state.annotator) {
-    showMessage("warn", "Enter your name first: labels are kept per annotator.");
-    $("annotator").focus();
-    return;
-  }
+function needName() {
+  if (state.annotator) return false;
+  showMessage("warn", "Enter your name first: labels are kept per annotator.");
+  $("annotator").focus();
+  return true;
+}
+
+export async function nextFrame({ skipCurrent = false, first = false } = {}) {
+  if (!state.runId || needName()) return;
   const startedAt = performance.now();
   if (skipCurrent && state.frame) state.skip.add(state.frame.frame);
-  const params = new URLSearchParams({ annotator: state.annotator, skip: [...state.skip].join(",") });
+  // N asks for another frame than the one on screen (it may come back later; S skips it for good)
+  const passing = state.frame && !skipCurrent ? [state.frame.frame] : [];
+  const params = new URLSearchParams({ annotator: state.annotator, skip: [...state.skip, ...passing].join(",") });
   const res = await call("GET", `/api/runs/${state.runId}/labeling/next?${params}`);
   if (!res.ok) {
     showMessage("error", reason(res.data, "Could not get the next frame."));
     return;
   }
   setProgress(res.data.counts);
+  if (res.data.frame === null && passing.length) {
+    showMessage("warn", "No other frame to offer: this one is the last left for you.");
+    return;
+  }
   if (res.data.frame === null) {
     const c = res.data.counts;
-    noFrame(c.kept ? `Nothing left to label in this run: you labelled ${c.labeled_by_annotator} of ${c.kept} kept frames, skipped ${c.skipped}.` : "This run has no kept frames yet.");
+    const marked = c.unlabelable ? `, ${c.unlabelable} marked not labelable` : "";
+    noFrame(c.kept ? `Nothing left to label in this run: you labelled ${c.labeled_by_annotator} of ${c.kept} kept frames, skipped ${c.skipped}${marked}.` : "This run has no kept frames yet.");
     return;
   }
   showMessage(null);
-  await showFrame(res.data, startedAt);
+  await showFrame(res.data, startedAt, { how: first ? "first" : "new" });
 }
 
-export async function openFrame(frame) {
+export async function openFrame(frame, { how = "new", index = null } = {}) {
   const startedAt = performance.now();
   const res = await call("GET", `/api/runs/${state.runId}/labeling/frames/${frame}`);
   if (!res.ok) {
     showMessage("error", reason(res.data, `Frame ${frame} cannot be labelled.`));
-    return nextFrame();
+    return nextFrame({ first: how === "first" });
   }
-  await showFrame(res.data, startedAt);
+  await showFrame(res.data, startedAt, { how, index });
+}
+
+/** P / Prev: the frame shown before this one (through the browser history, so Back does the same). */
+export function previous() {
+  if (previousFrame() !== null) history.back();
 }
 
 export async function loadRuns(preferred) {
@@ -177,6 +224,8 @@ export function escapeHtml(text) {
 export function selectRun(runId) {
   state.runId = runId;
   state.skip = new Set();
+  state.visited = [];
+  state.visitIndex = -1;
   $("nav-score").href = `/score?run=${runId}`;
 }
 
@@ -200,11 +249,7 @@ export async function submit({ replaceVersion } = {}) {
 }
 
 async function submitNow(replaceVersion) {
-  if (!state.annotator) {
-    showMessage("warn", "Enter your name first: labels are kept per annotator.");
-    $("annotator").focus();
-    return;
-  }
+  if (needName()) return;
   const square = parseSquare();
   if (square === "invalid") {
     showMessage("error", "Square: give two integers, e.g. 7, 12");
@@ -222,6 +267,8 @@ async function submitNow(replaceVersion) {
     annotator: state.annotator,
     view: state.view,
     zoom: Math.round(state.scale * 1000) / 1000,
+    // per point: the refined position unless the person kept the click (or nothing was refinable)
+    points: state.points.map((p) => ({ use: usesRefined(p) ? "refined" : "click", zoom: p.zoom, view: p.placedView || state.view })),
   };
   if (square) body.square = square;
   const expected = replaceVersion ?? (state.editing ? state.editing.version : undefined);
@@ -230,6 +277,7 @@ async function submitNow(replaceVersion) {
   const res = await call("POST", `/api/runs/${state.runId}/frames/${state.frame.frame}/labels`, body);
   window.labelerStats.submitMs.push(performance.now() - startedAt);
   if (res.status === 201) {
+    window.labelerStats.inputsPerFrame.push({ frame: state.frame.frame, ...state.inputs });
     showResult(res.data);
     showMessage("ok", `Saved frame ${res.data.label.frame} (version ${res.data.label.version}).`);
     await nextFrame();
@@ -244,7 +292,33 @@ async function submitNow(replaceVersion) {
     return;
   }
   handleAuth(res.status);
-  showMessage("error", reason(res.data, `Submit failed (${res.status}).`));
+  if (res.status === 422 && res.data && res.data.field) showRefusal(reason(res.data, "Refused."), res.data.field);
+  else showMessage("error", reason(res.data, `Submit failed (${res.status}).`));
+}
+
+// ---------------------------------------------------------------------------------------- cannot be labelled
+export function toggleMarkMenu(open = null) {
+  const menu = $("mark-menu");
+  menu.hidden = open === null ? !menu.hidden : !open;
+  if (!menu.hidden) $("mark-note").value = "";
+}
+
+export async function markUnlabelable(which) {
+  if (!state.frame || needName()) return;
+  const choice = UNLABELABLE[which];
+  const body = { reason: choice.reason, annotator: state.annotator, note: $("mark-note").value.trim() };
+  const frame = state.frame.frame;
+  const res = await call("POST", `/api/runs/${state.runId}/frames/${frame}/unlabelable`, body);
+  toggleMarkMenu(false);
+  if (!res.ok) {
+    handleAuth(res.status);
+    showMessage("error", reason(res.data, `Could not mark frame ${frame}.`));
+    return;
+  }
+  showMessage("ok", `Frame ${frame} marked as not labelable (${choice.text}); nobody is offered it again.`);
+  const saved = $("message").textContent;
+  await nextFrame();
+  if ($("message").hidden) showMessage("ok", saved);
 }
 
 export async function setView(view) {
@@ -252,7 +326,7 @@ export async function setView(view) {
   state.view = view;
   setViewButtons();
   await Promise.all([...state.pending]); // clicks made in the old view reach raw pixels first
-  if (view === state.view) loadView(state.loadToken, true);
+  if (view === state.view) loadView(state.loadToken, !state.points.some(isPlaced));
 }
 
 export function cycleView() {

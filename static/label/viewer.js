@@ -1,15 +1,19 @@
-// The frame viewer: zoom/pan transform, pixel-exact drawing of the image and the four points, cursor and loupe.
+// The frame viewer: zoom/pan transform, pixel-exact drawing of the image and the four points (the
+// click, its refined point and the shift between them), the cursor, and the loupe.
 //
 // Coordinates: image pixels follow OpenCV (the centre of the top-left pixel is (0, 0)); the raster
 // pixel i covers [i - 0.5, i + 0.5].  On screen: x = tx + (u + 0.5) * scale.
 
-import { $, HIT_RADIUS, MAX_SCALE, POINTS, VIEW_NAMES, state } from "./state.js";
+import { usedView, usesRefined } from "./points.js";
+import { $, HIT_RADIUS, LOUPE_SCALE, MAX_SCALE, POINTS, VIEW_NAMES, state } from "./state.js";
 
 export const viewerEl = $("viewer");
 export const canvas = $("canvas");
 const ctx = canvas.getContext("2d");
 const loupe = $("loupe");
 const loupeCtx = loupe.getContext("2d");
+const LOUPE_SIZE = 176; // css px
+const LOUPE_MARGIN = 12;
 
 export function toScreen([u, v]) {
   return [state.tx + (u + 0.5) * state.scale, state.ty + (v + 0.5) * state.scale];
@@ -29,8 +33,18 @@ export function fitScale() {
   return w && h ? Math.min(cw / w, ch / h) * 0.98 : 1;
 }
 
-export function fit(points = null) {
+/** Show the box [u0, v0, u1, v1] (view pixels) as large as it fits, centred. */
+export function fitBox(box) {
   const [cw, ch] = viewerSize();
+  if (!state.imageSize[0]) return;
+  state.scale = Math.min(MAX_SCALE, Math.min(cw / (box[2] - box[0]), ch / (box[3] - box[1])) * 0.98);
+  state.tx = cw / 2 - ((box[0] + box[2]) / 2 + 0.5) * state.scale;
+  state.ty = ch / 2 - ((box[1] + box[3]) / 2 + 0.5) * state.scale;
+  draw();
+}
+
+/** The whole frame, or (given view points) the box around them with a margin. */
+export function fit(points = null) {
   const [w, h] = state.imageSize;
   if (!w) return;
   let box = [-0.5, -0.5, w - 0.5, h - 0.5];
@@ -40,10 +54,14 @@ export function fit(points = null) {
     const pad = Math.max(40, 0.35 * Math.max(Math.max(...us) - Math.min(...us), Math.max(...vs) - Math.min(...vs)));
     box = [Math.min(...us) - pad, Math.min(...vs) - pad, Math.max(...us) + pad, Math.max(...vs) + pad];
   }
-  state.scale = Math.min(MAX_SCALE, Math.min(cw / (box[2] - box[0]), ch / (box[3] - box[1])) * 0.98);
-  state.tx = cw / 2 - ((box[0] + box[2]) / 2 + 0.5) * state.scale;
-  state.ty = ch / 2 - ((box[1] + box[3]) / 2 + 0.5) * state.scale;
-  draw();
+  fitBox(box);
+}
+
+/** The frame's overview: the crosshair's neighbourhood (where all four points are), else the frame. */
+export function overview() {
+  const focus = state.frame && state.frame.focus && state.frame.focus[state.view];
+  if (focus) fitBox(focus.box);
+  else fit();
 }
 
 export function zoomAt(x, y, factor) {
@@ -53,6 +71,25 @@ export function zoomAt(x, y, factor) {
   state.tx = x - (u + 0.5) * next;
   state.ty = y - (v + 0.5) * next;
   draw();
+}
+
+/** The screen point zooms should keep still: the cursor, or the viewer's centre. */
+export function zoomAnchor() {
+  if (state.cursor) return [state.cursor.x, state.cursor.y];
+  const [cw, ch] = viewerSize();
+  return [cw / 2, ch / 2];
+}
+
+/** Z: from the overview to the detail zoom at the cursor, and back (remembering a zoom chosen there). */
+export function toggleDetail() {
+  if (!state.image) return;
+  const [x, y] = zoomAnchor();
+  if (state.scale >= state.detailZoom * 0.75) {
+    state.detailZoom = Math.max(2, state.scale);
+    overview();
+  } else {
+    zoomAt(x, y, state.detailZoom / state.scale);
+  }
 }
 
 // ---------------------------------------------------------------------------------------- drawing
@@ -94,7 +131,7 @@ function drawFrame() {
   if (state.image) {
     const region = drawImageRegion(ctx, state.scale, state.tx, state.ty, cw, ch);
     if (region && state.scale >= 14) drawPixelGrid(ctx, region, state.scale, state.tx, state.ty, cw, ch);
-    drawPoints(ctx, toScreen, state.scale);
+    drawPoints(ctx, toScreen, state.scale, true);
   }
   drawCursor();
   drawLoupe();
@@ -120,15 +157,15 @@ function drawPixelGrid(target, [sx0, sy0, sx1, sy1], scale, tx, ty, cw, ch) {
   target.restore();
 }
 
-function drawPoints(target, project, scale) {
-  const shown = state.points.map((p) => (p.view ? project(p.view) : null));
-  const [p5, p1, p2, p3] = shown;
+function drawPoints(target, project, scale, labels) {
+  const shown = state.points.map((p) => { const v = usedView(p); return v ? project(v) : null; });
+  const [, p1, p2, p3] = shown;
   target.save();
   target.lineWidth = 1.5;
   if (p1 && p2) drawEdge(target, p1, p2, POINTS[2].color, true);
   if (p1 && p3) drawEdge(target, p1, p3, POINTS[3].color, false);
   if (p1 && p2 && p3) {
-    // the square's fourth corner implied by the three clicks (a shape check for the eye)
+    // the square's fourth corner implied by the three points (a shape check for the eye)
     const p4 = [p2[0] + p3[0] - p1[0], p2[1] + p3[1] - p1[1]];
     target.setLineDash([5, 5]);
     target.strokeStyle = "rgba(255, 255, 255, 0.55)";
@@ -139,9 +176,46 @@ function drawPoints(target, project, scale) {
     target.stroke();
     target.setLineDash([]);
   }
-  shown.forEach((s, i) => s && drawMarker(target, s, i, scale));
-  void p5;
+  state.points.forEach((point, i) => {
+    if (!shown[i]) return;
+    drawRefinement(target, point, i, project, shown[i], labels);
+    drawMarker(target, shown[i], i, scale, point, labels);
+  });
   target.restore();
+}
+
+/** The click beside the refined point: a small ring joined by a dashed line, and the shift in px. */
+function drawRefinement(target, point, index, project, at, labels) {
+  const color = POINTS[index].color;
+  const other = usesRefined(point) ? point.view : point.refined && point.refined.view;
+  if (!other) return;
+  const [ox, oy] = project(other);
+  target.save();
+  target.strokeStyle = color;
+  target.lineWidth = 1;
+  if (Math.hypot(ox - at[0], oy - at[1]) > 2) {
+    target.setLineDash([3, 3]);
+    target.beginPath();
+    target.moveTo(ox, oy);
+    target.lineTo(at[0], at[1]);
+    target.stroke();
+    target.setLineDash([]);
+  }
+  target.beginPath();
+  if (usesRefined(point)) {
+    target.arc(ox, oy, 3, 0, 2 * Math.PI); // the raw click
+  } else {
+    target.rect(ox - 3, oy - 3, 6, 6); // the refined point the label does not take
+  }
+  target.stroke();
+  target.restore();
+  if (!labels || !point.refined) return;
+  const text = usesRefined(point) ? `↦ ${point.refined.shift.toFixed(2)} px` : "raw click (K: refined)";
+  target.font = "11px ui-monospace, Menlo, monospace";
+  target.fillStyle = "rgba(0, 0, 0, 0.75)";
+  target.fillText(text, at[0] + 13, at[1] + 16);
+  target.fillStyle = "#f8fafc";
+  target.fillText(text, at[0] + 12, at[1] + 15);
 }
 
 function drawEdge(target, a, b, color, arrow) {
@@ -166,7 +240,7 @@ function drawEdge(target, a, b, color, arrow) {
   target.fill();
 }
 
-function drawMarker(target, [x, y], index, scale) {
+function drawMarker(target, [x, y], index, scale, point, labels) {
   const selected = index === state.selected;
   const color = POINTS[index].color;
   const r = selected ? 9 : 7;
@@ -176,9 +250,11 @@ function drawMarker(target, [x, y], index, scale) {
   target.arc(x, y, r + 1, 0, 2 * Math.PI);
   target.stroke();
   target.strokeStyle = color;
+  if (point.refining) target.setLineDash([3, 3]);
   target.beginPath();
   target.arc(x, y, r, 0, 2 * Math.PI);
   target.stroke();
+  target.setLineDash([]);
   // the exact spot: a fine cross with a gap, 1 px lines
   target.lineWidth = 1;
   target.beginPath();
@@ -191,15 +267,17 @@ function drawMarker(target, [x, y], index, scale) {
     target.fillStyle = color;
     target.fillRect(x - 0.75, y - 0.75, 1.5, 1.5);
   }
+  if (!labels) return;
+  const name = POINTS[index].key + (point.refineError && !point.refined ? " !" : "");
   target.font = "600 12px ui-monospace, Menlo, monospace";
   target.fillStyle = "rgba(0, 0, 0, 0.75)";
-  target.fillText(POINTS[index].key, x + r + 5, y - r - 2);
+  target.fillText(name, x + r + 5, y - r - 2);
   target.fillStyle = color;
-  target.fillText(POINTS[index].key, x + r + 4, y - r - 3);
+  target.fillText(name, x + r + 4, y - r - 3);
 }
 
 export function isPlacing() {
-  return state.image && state.cursor && !state.drag && state.armed !== null && !hitTest(state.cursor.x, state.cursor.y);
+  return state.image && state.cursor && !state.drag && state.armed !== null && hitTest(state.cursor.x, state.cursor.y) === null;
 }
 
 function drawCursor() {
@@ -222,18 +300,21 @@ function drawCursor() {
   ctx.restore();
 }
 
+/** The loupe: what is under the cursor at a fixed LOUPE_SCALE, in the viewer corner farthest from
+ * the cursor (so it never covers the point being placed); hidden where the view already magnifies
+ * as much (it would only repeat the view). */
 function drawLoupe() {
-  const show = state.image && state.cursor && (isPlacing() || state.drag?.kind === "point");
+  const show = state.image && state.cursor && (isPlacing() || state.drag?.kind === "point") && state.scale < LOUPE_SCALE / 2;
   loupe.hidden = !show;
   if (!show) return;
-  const size = 176;
+  const size = LOUPE_SIZE;
   const dpr = window.devicePixelRatio || 1;
   if (loupe.width !== size * dpr) {
     loupe.width = size * dpr;
     loupe.height = size * dpr;
   }
   const { x, y } = state.cursor;
-  const magnification = Math.min(160, Math.max(12, state.scale * 4));
+  const magnification = LOUPE_SCALE;
   const [u, v] = toImage(x, y);
   const tx = size / 2 - (u + 0.5) * magnification;
   const ty = size / 2 - (v + 0.5) * magnification;
@@ -242,20 +323,35 @@ function drawLoupe() {
   loupeCtx.fillRect(0, 0, size, size);
   const region = drawImageRegion(loupeCtx, magnification, tx, ty, size, size);
   if (region && magnification >= 14) drawPixelGrid(loupeCtx, region, magnification, tx, ty, size, size);
-  drawPoints(loupeCtx, ([pu, pv]) => [tx + (pu + 0.5) * magnification, ty + (pv + 0.5) * magnification], magnification);
+  drawPoints(loupeCtx, ([pu, pv]) => [tx + (pu + 0.5) * magnification, ty + (pv + 0.5) * magnification], magnification, false);
   loupeCtx.strokeStyle = "rgba(255, 255, 255, 0.9)";
   loupeCtx.lineWidth = 1;
   loupeCtx.beginPath();
-  loupeCtx.moveTo(size / 2 + 0.5, size / 2 - 14); loupeCtx.lineTo(size / 2 + 0.5, size / 2 - 3);
-  loupeCtx.moveTo(size / 2 + 0.5, size / 2 + 3); loupeCtx.lineTo(size / 2 + 0.5, size / 2 + 14);
-  loupeCtx.moveTo(size / 2 - 14, size / 2 + 0.5); loupeCtx.lineTo(size / 2 - 3, size / 2 + 0.5);
-  loupeCtx.moveTo(size / 2 + 3, size / 2 + 0.5); loupeCtx.lineTo(size / 2 + 14, size / 2 + 0.5);
+  const c = size / 2 + 0.5;
+  loupeCtx.moveTo(c, c - 14); loupeCtx.lineTo(c, c - 3);
+  loupeCtx.moveTo(c, c + 3); loupeCtx.lineTo(c, c + 14);
+  loupeCtx.moveTo(c - 14, c); loupeCtx.lineTo(c - 3, c);
+  loupeCtx.moveTo(c + 3, c); loupeCtx.lineTo(c + 14, c);
   loupeCtx.stroke();
-  const [cw] = viewerSize();
-  const left = x + 28 + size > cw ? x - 28 - size : x + 28;
-  const top = y - 28 - size >= 8 ? y - 28 - size : y + 28; // above the cursor, or below near the top
+  const [left, top] = loupeCorner(x, y);
   loupe.style.left = `${left}px`;
   loupe.style.top = `${top}px`;
+}
+
+/** Top-left corner (css px) of the loupe: the viewer corner farthest from the cursor, below the prompt
+ * and above the HUD. */
+export function loupeCorner(x, y) {
+  const [cw, ch] = viewerSize();
+  const lefts = [LOUPE_MARGIN, cw - LOUPE_SIZE - LOUPE_MARGIN];
+  const tops = [56, ch - LOUPE_SIZE - 48];
+  let best = null;
+  for (const left of lefts) {
+    for (const top of tops) {
+      const d = Math.hypot(left + LOUPE_SIZE / 2 - x, top + LOUPE_SIZE / 2 - y);
+      if (!best || d > best.d) best = { left, top, d };
+    }
+  }
+  return [best.left, best.top];
 }
 
 function updateHud() {
@@ -272,8 +368,9 @@ function updateHud() {
 export function hitTest(x, y) {
   let best = null;
   state.points.forEach((p, i) => {
-    if (!p.view) return;
-    const [sx, sy] = toScreen(p.view);
+    const at = usedView(p);
+    if (!at) return;
+    const [sx, sy] = toScreen(at);
     const d = Math.hypot(sx - x, sy - y);
     if (d <= HIT_RADIUS && (best === null || d < best.d)) best = { i, d };
   });
