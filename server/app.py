@@ -135,6 +135,8 @@ def create_app(
         description="Millimetre planar reference localization: runs, live poses, pose history, frames.",
         lifespan=_make_lifespan(localizer_factory, source_factory),
         dependencies=[Depends(require_token_for_writes)],
+        docs_url=None,  # /docs and /redoc come from server/routes/api_docs.py: no CDN
+        redoc_url=None,
     )
     app.state.settings = settings
 

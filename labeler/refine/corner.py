@@ -261,13 +261,19 @@ def refine_corner(
         strength = np.where(ignore, 0.0, strength)
     local = patch.to_patch(click)
     ys, xs = np.mgrid[0 : channel.shape[0], 0 : channel.shape[1]]
-    near = np.hypot(xs - local[0], ys - local[1]) <= config.search_px
-    masked = np.where(near, strength, -np.inf)
-    best = np.unravel_index(int(np.argmax(masked)), masked.shape)
-    if not np.isfinite(masked[best]) or masked[best] <= 0:
+    distance = np.hypot(xs - local[0], ys - local[1])
+    masked = np.where(distance <= config.search_px, strength, -np.inf)
+    strongest = float(masked.max())
+    if not np.isfinite(strongest) or strongest <= 0:
         return refused(
             "corner", click, f"no chessboard corner within {config.search_px:g} px of the click"
         )
+    # the saddle nearest the click among the strong ones: on small squares a neighbouring
+    # corner may be the strongest within reach, but the person clicked this one
+    peaks = (masked == cv2.dilate(masked, np.ones((3, 3)))) & (masked >= 0.3 * strongest)
+    candidates = np.flatnonzero(peaks)
+    nearest = candidates[int(np.argmin(distance.ravel()[candidates]))]
+    best = np.unravel_index(int(nearest), masked.shape)
     fitted_channel = (
         cv2.GaussianBlur(channel, (0, 0), config.fit_sigma_px)
         if config.fit_sigma_px > 0

@@ -16,6 +16,12 @@ Written for the labeler on its own (nothing from ``groundgazer.localize``):
    square) are corrected or, where they are most of a line, flagged and
    counted as less sure.
 4. **How sure**: from the centres' residuals about their lines.
+
+A line running along a blue/white edge loses half its light into the white square (the
+light measure cannot tell laser from white there) and its centre moves 1-6 px: where the
+other line is clean, the edge line takes its direction from it (perpendicular on the floor,
+through the rig) and its offset from its clean stretch; where that cannot be done the click
+is refused with the reason, so the person places P5 by eye.
 """
 
 from __future__ import annotations
@@ -43,8 +49,9 @@ class CrosshairConfig:
 
 
 def laser_light(patch: np.ndarray, *, ridge_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """(h, w) float32 >= 0: the laser light of each pixel of a BGR patch, and the smoothed green
-    channel (the surface's brightness, to tell where a line runs along an edge).
+    """(h, w) float32 >= 0: the laser light of each pixel of a BGR patch, and the smoothed red
+    channel (the surface's brightness, which the green laser hardly changes: it tells where a
+    line runs along a blue/white edge).
 
     The light a ridge adds over its surroundings (white top-hat of each channel, summed), kept
     where the ridge is the laser's: green rather than grey ((dG - dR) / dG from 0.2 to 0.5:
@@ -64,7 +71,7 @@ def laser_light(patch: np.ndarray, *, ridge_px: int) -> tuple[np.ndarray, np.nda
     # and adds +135 on blue; in shares (1.0 and 0.82) a line along a blue/white edge stays
     # nearly symmetric, so its centre is not pulled onto the blue side
     share = green / np.maximum(255.0 - background[1], 20.0)
-    return (100.0 * share * gate).astype(np.float32), smooth[1]
+    return (100.0 * share * gate).astype(np.float32), smooth[2]
 
 
 def _hough_lines(
@@ -248,6 +255,15 @@ def refine_crosshair(
             center = crossing.center
     else:
         center = crossing.center
+    if rescued is None and any(line.along_edge for line in crossing.lines):
+        # measured on the simulator: such lines put the crossing 1-6 px off; better no refinement
+        return refused(
+            "crosshair",
+            click,
+            "a laser line runs along a square's edge here, which hides its centre: zoom in and place "
+            "P5 by eye (K keeps your click)",
+            along_edge=[line.along_edge for line in crossing.lines],
+        )
     shift = float(np.hypot(*(center - local)))
     if shift > config.search_px + 1.0:
         return refused(

@@ -112,7 +112,8 @@ def line_centres(
     )
     centres, kept, clean = [], [], []
     for index in np.flatnonzero(usable):
-        lobe = peak_lobe(profiles[index], int(peak_at[index]), 0.25 * peak[index])
+        level = 0.25 * peak[index]
+        lobe = peak_lobe(profiles[index], int(peak_at[index]), level)
         if lobe is None:
             continue  # the line's light runs off the cross-section: no clean centre
         weights = np.zeros_like(offsets)

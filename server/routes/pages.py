@@ -3,6 +3,7 @@
 - ``GET /``, ``/label``, ``/score``: ``static/index.html`` (dashboard), ``label.html``, ``score.html``.
 - ``GET /api/runs/{id}/floor``: the run's floor map as JSON (the ``floor.yaml`` fields plus ``size_m``).
 - ``GET /api/viser``: whether the viser 3D view runs and on which port (the dashboard embeds it).
+- ``GET /docs``, ``/redoc``: the API docs with their assets served here, no CDN (``server/routes/api_docs.py``).
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from fastapi.responses import FileResponse, HTMLResponse
 
 from groundgazer.floor import floor_to_dict
 from server.deps import ManagerDep, SessionDep, SettingsDep
+from server.routes import api_docs
 from server.routes.runs import get_run_or_404
 
 router = APIRouter()
+router.include_router(api_docs.router)
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 PAGES = {"/": "index.html", "/label": "label.html", "/score": "score.html"}
