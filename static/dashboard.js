@@ -470,7 +470,14 @@ async function setupViser() {
       frame.src = url;
       frame.title = "viser 3D view";
       frame.loading = "lazy";
-      wrap.replaceChildren(frame);
+      // the viser page is a large script and WebGL (software-rendered on many lab PCs): say so
+      // until it has loaded, and a moment more while it connects and receives the scene
+      const veil = document.createElement("div");
+      veil.className = "viser-loading";
+      veil.innerHTML = `<span class="spinner"></span><span>Loading the 3D view… (software WebGL can take up to a minute)</span>`;
+      frame.addEventListener("load", () => setTimeout(() => veil.remove(), 1500), { once: true });
+      wrap.classList.add("has-loading");
+      wrap.replaceChildren(frame, veil);
     }
   };
   let stored = null;

@@ -67,15 +67,33 @@ function renderAgreement(agreement) {
     : `<tr><td colspan="4" class="empty-note">—</td></tr>`;
 }
 
+function loadingFigure(src, alt) {
+  // a placeholder ("drawing the figure…") until the image has loaded, a note if it fails
+  const holder = document.createElement("div");
+  holder.className = "figure-holder loading";
+  const note = document.createElement("span");
+  note.className = "figure-note";
+  note.textContent = "drawing the figure…";
+  const img = document.createElement("img");
+  img.alt = alt;
+  img.addEventListener("load", () => { holder.classList.remove("loading"); note.remove(); });
+  img.addEventListener("error", () => { holder.classList.remove("loading"); note.textContent = "the figure could not be drawn"; });
+  img.src = src;
+  holder.append(img, note);
+  return holder;
+}
+
 function renderFigures(score) {
   const links = score.links;
   if (!links.cdf_png) {
     $("figures").innerHTML = `<div class="empty-note">No labelled frame with an estimate yet.</div>`;
     return;
   }
-  const stamp = `?n=${score.n_labels}-${Date.now()}`;
-  $("figures").innerHTML = `<img alt="Errors over time" src="${links.errors_png}${stamp}">` +
-    `<img alt="CDF of absolute errors" src="${links.cdf_png}${stamp}">`;
+  // the links carry the figures' version: unchanged figures come from the browser's cache
+  $("figures").replaceChildren(
+    loadingFigure(links.errors_png, "Errors over time"),
+    loadingFigure(links.cdf_png, "CDF of absolute errors"),
+  );
 }
 
 function renderWorst(score) {
@@ -101,7 +119,7 @@ async function refresh() {
   renderTable(score);
   renderAgreement(score.agreement);
   renderWorst(score);
-  const key = `${score.n_labels}:${score.n_labeled_frames}:${JSON.stringify(score.table.rows)}`;
+  const key = score.figures_version || `${score.n_labels}:${JSON.stringify(score.table.rows)}`;
   if (key !== lastKey) renderFigures(score); // figures only when something changed
   lastKey = key;
   $("updated").textContent = `updated ${new Date().toLocaleTimeString()}`;

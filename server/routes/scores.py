@@ -10,10 +10,13 @@ those frames.  The math is the library's (``groundgazer.metrics``,
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Response, status
+from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.responses import StreamingResponse
 from sqlmodel import Session, col, select
 
@@ -37,6 +40,47 @@ from server.routes.runs import get_run_or_404
 router = APIRouter(prefix="/api", tags=["scores"])
 
 WORST_COUNT = 10
+FIGURE_CACHE_SIZE = 32  # PNGs of ~60 kB
+
+
+def errors_version(errors: FrameErrors) -> str:
+    """A short hash of what the figures show (every frame's errors): a new, edited or deleted
+    label, or a revised estimate, changes it; nothing else does."""
+    digest = hashlib.sha1()
+    for array in (errors.frame, errors.t, errors.e_x_m, errors.e_y_m, errors.e_theta_deg):
+        digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    digest.update(np.asarray(errors.wrong_square, dtype=bool).tobytes())
+    digest.update("|".join(errors.status).encode())
+    return digest.hexdigest()[:16]
+
+
+class FigureCache:
+    """Drawn figures by (run, figure, errors version), least recently used dropped: matplotlib
+    takes seconds on a busy machine, and the score page asks for the figures every refresh."""
+
+    def __init__(self, size: int = FIGURE_CACHE_SIZE) -> None:
+        self.size = size
+        self._png: OrderedDict[tuple[int, str, str], bytes] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple[int, str, str], draw) -> bytes:
+        with self._lock:
+            if key in self._png:
+                self._png.move_to_end(key)
+                return self._png[key]
+        png = draw()  # outside the lock: two figures may be drawn at once
+        with self._lock:
+            self._png[key] = png
+            while len(self._png) > self.size:
+                self._png.popitem(last=False)
+        return png
+
+
+def figure_cache(request: Request) -> FigureCache:
+    state = request.app.state
+    if getattr(state, "figure_cache", None) is None:
+        state.figure_cache = FigureCache()
+    return state.figure_cache
 
 
 @dataclass(frozen=True)
@@ -94,6 +138,7 @@ def run_score(run_id: int, session: SessionDep, manager: ManagerDep):
         row["label_url"] = f"/label?run={run_id}&frame={row['frame']}"
     base = f"/api/runs/{run_id}"
     has_labels = len(score.errors.frame) > 0
+    version = errors_version(score.errors)
     return {
         "run_id": run_id,
         "truth": "labels",
@@ -105,14 +150,16 @@ def run_score(run_id: int, session: SessionDep, manager: ManagerDep):
             name: dict(zip(STAT_NAMES, values, strict=True))
             for name, values in PAPER_TABLE_I.items()
         },
+        "figures_version": version,
         "agreement": agreement(score.records).to_json(worst=WORST_COUNT),
         # kept frames someone marked as impossible to label (laser invisible, blurred, ...)
         "unlabelable": unlabelable_counts(active_marks(session, run_id=run_id)),
         "worst": worst,
         "frames": _frames_json(score.errors),
         "links": {
-            "cdf_png": f"{base}/score/cdf.png" if has_labels else None,
-            "errors_png": f"{base}/score/errors.png" if has_labels else None,
+            # ?v= the figures' version: a new URL exactly when they change, so browsers may cache them
+            "cdf_png": f"{base}/score/cdf.png?v={version}" if has_labels else None,
+            "errors_png": f"{base}/score/errors.png?v={version}" if has_labels else None,
             "errors_csv": f"{base}/errors.csv",
             "labels_csv": f"{base}/labels.csv",
             "score_page": f"/score?run={run_id}",
@@ -120,7 +167,9 @@ def run_score(run_id: int, session: SessionDep, manager: ManagerDep):
     }
 
 
-def _figure(session: Session, manager, run_id: int, draw) -> Response:
+def _figure(
+    request: Request, session: Session, manager, run_id: int, name: str, draw, v: str | None
+) -> Response:
     get_run_or_404(session, run_id)
     score = score_run(session, manager, run_id)
     if not np.any(score.errors.has_pose):
@@ -128,21 +177,32 @@ def _figure(session: Session, manager, run_id: int, draw) -> Response:
             status.HTTP_404_NOT_FOUND,
             detail=f"run {run_id} has no labelled frame with an estimate yet",
         )
+    version = errors_version(score.errors)
+    png = figure_cache(request).get((run_id, name, version), lambda: draw(score.errors))
+    # the URL with the current ?v= never changes its content; without it, always revalidate
+    cache = "public, max-age=31536000, immutable" if v == version else "no-cache"
     return Response(
-        content=draw(score.errors), media_type="image/png", headers={"Cache-Control": "no-store"}
+        content=png,
+        media_type="image/png",
+        headers={"Cache-Control": cache, "ETag": f'"{version}"', "X-Figures-Version": version},
     )
 
 
 @router.get("/runs/{run_id}/score/cdf.png")
-def run_score_cdf(run_id: int, session: SessionDep, manager: ManagerDep):
-    """CDFs of the absolute errors (the paper's Fig. 6b) against the labels."""
-    return _figure(session, manager, run_id, plots.cdf_png_bytes)
+def run_score_cdf(
+    run_id: int, request: Request, session: SessionDep, manager: ManagerDep, v: str | None = None
+):
+    """CDFs of the absolute errors (the paper's Fig. 6b) against the labels (drawn once per
+    version of the errors; ``v`` = the score's ``figures_version``)."""
+    return _figure(request, session, manager, run_id, "cdf", plots.cdf_png_bytes, v)
 
 
 @router.get("/runs/{run_id}/score/errors.png")
-def run_score_errors(run_id: int, session: SessionDep, manager: ManagerDep):
-    """Errors over time (the paper's Fig. 6a) against the labels."""
-    return _figure(session, manager, run_id, plots.errors_png_bytes)
+def run_score_errors(
+    run_id: int, request: Request, session: SessionDep, manager: ManagerDep, v: str | None = None
+):
+    """Errors over time (the paper's Fig. 6a) against the labels (cached like cdf.png)."""
+    return _figure(request, session, manager, run_id, "errors", plots.errors_png_bytes, v)
 
 
 @router.get("/runs/{run_id}/errors.csv")

@@ -120,8 +120,20 @@ export function renderScore(container, score) {
   const cdf = score.links && score.links.cdf_png;
   container.replaceChildren(el("table", { class: "errors" }, el("thead", {}, head), el("tbody", {}, ...body)),
     el("div", { class: "score-foot" }, foot.join(" · ")),
-    cdf ? el("img", { class: "score-figure", src: `${cdf}?ts=${Date.now()}`, alt: "CDF of the absolute errors against the labels", loading: "lazy" }) : null);
+    cdf ? loadingFigure(cdf, "CDF of the absolute errors against the labels") : null);
   return true;
+}
+
+/** An image with a "drawing the figure…" placeholder until it has loaded (or a note if it fails).
+ * ``src`` carries the figures' version, so an unchanged figure comes from the browser's cache. */
+export function loadingFigure(src, alt) {
+  const holder = el("div", { class: "figure-holder loading" }, el("span", { class: "figure-note" }, "drawing the figure…"));
+  const img = el("img", { class: "score-figure", alt });
+  img.addEventListener("load", () => { holder.classList.remove("loading"); holder.querySelector(".figure-note")?.remove(); });
+  img.addEventListener("error", () => { holder.classList.remove("loading"); holder.querySelector(".figure-note").textContent = "the figure could not be drawn"; });
+  img.src = src;
+  holder.prepend(img);
+  return holder;
 }
 
 function duration(seconds) {

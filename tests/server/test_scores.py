@@ -69,3 +69,34 @@ def test_errors_csv_and_figures(client, seeded):
         png = client.get(f"/api/runs/{seeded.run_id}/score/{name}.png")
         assert png.status_code == 200 and png.headers["content-type"] == "image/png"
         assert png.content.startswith(b"\x89PNG")
+
+
+def test_figures_are_drawn_once_per_version_of_the_errors(client, seeded, monkeypatch):
+    from groundgazer import plots
+
+    drawn: list[int] = []
+    real = plots.cdf_png_bytes
+
+    def counting(errors):
+        drawn.append(len(errors.frame))
+        return real(errors)
+
+    monkeypatch.setattr(plots, "cdf_png_bytes", counting)
+    for frame in seeded.kept[:2]:
+        label(client, seeded, frame, "ana")
+    first = client.get(f"/api/runs/{seeded.run_id}/score").json()
+    url = first["links"]["cdf_png"]
+    assert url.endswith(f"?v={first['figures_version']}")
+    one = client.get(url)
+    two = client.get(url)
+    assert one.status_code == two.status_code == 200 and one.content == two.content
+    assert (
+        one.headers["content-type"] == "image/png" and "immutable" in one.headers["cache-control"]
+    )
+    assert drawn == [2]  # the second request came from the cache
+    label(client, seeded, seeded.kept[2], "ana")  # a new label: a new version, drawn again
+    second = client.get(f"/api/runs/{seeded.run_id}/score").json()
+    assert second["figures_version"] != first["figures_version"]
+    assert client.get(second["links"]["cdf_png"]).status_code == 200 and drawn == [2, 3]
+    stale = client.get(url)  # the old URL still answers, with today's figure, not cached for long
+    assert stale.headers["cache-control"] == "no-cache" and drawn == [2, 3]
