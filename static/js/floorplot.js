@@ -24,6 +24,7 @@ export class FloorPlot extends CanvasPlot {
     this.onUserPan = onUserPan || (() => {});
     this.fitted = false;
     this.drawnPoints = 0;
+    this.segments = 0; // separate pieces of line drawn (gaps and restarts split it; read by tests)
     this._bindPointer();
   }
 
@@ -238,14 +239,15 @@ export class FloorPlot extends CanvasPlot {
     const ends = new Int32Array(STATUSES.length).fill(-1); // last point index each path ends at
     const scale = this.scale, ox = this.ox, oy = this.oy;
     const w = this.width, h = this.height;
-    let lastI = -1, lastSx = 0, lastSy = 0, drawn = 0;
+    const breaks = st.segmentBreaks(); // gaps and restarts (a looping drive) break the line too
+    let lastI = -1, lastSx = 0, lastSy = 0, drawn = 0, segments = 0, joined = false;
     for (let i = 0; i < n; i++) {
       const xi = x[i];
       if (Number.isNaN(xi)) { lastI = -1; continue; } // a frame without a pose breaks the line
       const sx = ox + xi * scale, sy = oy - y[i] * scale;
-      if (lastI < 0) { lastI = i; lastSx = sx; lastSy = sy; continue; }
+      if (lastI < 0 || breaks[i]) { lastI = i; lastSx = sx; lastSy = sy; joined = false; continue; }
       const dx = sx - lastSx, dy = sy - lastSy;
-      const isLast = i === n - 1 || Number.isNaN(x[i + 1]);
+      const isLast = i === n - 1 || Number.isNaN(x[i + 1]) || breaks[i + 1] === 1;
       if (!isLast && dx * dx + dy * dy < DECIMATE_PX * DECIMATE_PX) continue;
       const offscreen = (lastSx < -50 && sx < -50) || (lastSx > w + 50 && sx > w + 50) || (lastSy < -50 && sy < -50) || (lastSy > h + 50 && sy > h + 50);
       if (!offscreen) {
@@ -255,6 +257,7 @@ export class FloorPlot extends CanvasPlot {
         path.lineTo(sx, sy);
         ends[s] = i;
         drawn++;
+        if (!joined) { segments++; joined = true; }
       }
       lastI = i; lastSx = sx; lastSy = sy;
     }
@@ -277,6 +280,7 @@ export class FloorPlot extends CanvasPlot {
     }
     ctx.restore();
     this.drawnPoints = drawn;
+    this.segments = segments;
   }
 
   _drawCurrentPose(ctx) {

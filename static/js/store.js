@@ -10,6 +10,10 @@ export const STATUS_COLORS = {
 };
 const STATUS_CODE = Object.fromEntries(STATUSES.map((s, i) => [s, i]));
 
+export const GAP_S = 1.0; // no pose for longer than this: the line breaks
+export const JUMP_M = 0.3; // a step longer than this ...
+export const JUMP_MPS = 3.0; // ... at more than this speed is a restart, not motion: the line breaks
+
 export class PoseStore {
   constructor(capacity = 1024) {
     this.length = 0;
@@ -94,6 +98,32 @@ export class PoseStore {
   }
 
   statusName(i) { return STATUSES[this.status[i]]; }
+
+  /**
+   * 1 where row i must not be joined to the previous row with a pose: frames missing between
+   * them, more than GAP_S seconds between them, or a jump no robot makes (a looping drive that
+   * started over): farther than JUMP_M and faster than JUMP_MPS.  Cached per store version.
+   */
+  segmentBreaks() {
+    if (this._breaks && this._breaksVersion === this.version && this._breaks.length >= this.length) return this._breaks;
+    const n = this.length;
+    const breaks = new Uint8Array(n);
+    let prev = -1;
+    for (let i = 0; i < n; i++) {
+      if (Number.isNaN(this.x[i])) continue;
+      if (prev >= 0) {
+        const dt = this.t[i] - this.t[prev];
+        const d = Math.hypot(this.x[i] - this.x[prev], this.y[i] - this.y[prev]);
+        if (this.frame[i] - this.frame[prev] > 1 && this.frame[i] - this.frame[prev] > i - prev) breaks[i] = 1; // rows missing
+        else if (dt > GAP_S || dt < 0) breaks[i] = 1;
+        else if (d > JUMP_M && d > JUMP_MPS * Math.max(dt, 1e-3)) breaks[i] = 1;
+      }
+      prev = i;
+    }
+    this._breaks = breaks;
+    this._breaksVersion = this.version;
+    return breaks;
+  }
 
   /** The last row that has a position, or -1. */
   lastWithPose() {
