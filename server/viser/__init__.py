@@ -6,10 +6,12 @@ robot node ``/robot`` is the robot frame R (origin at the crosshair centre,
 x forward); its children (heading arrow, camera footprint) are drawn in R.
 
 Started by the app's lifespan: ``start_viser(settings, manager) -> ViserHandle``
-(``.stop()``, ``.url``, ``.port``).  One follower thread owns every scene
-update and ticks at most ``1 / tick_s`` times a second (10 Hz): new poses are
-appended as one batch per tick, so the message rate to browsers is bounded
-whatever the localizer's frame rate.  The trajectory is split into chunks of
+(``.stop()``, ``.url``, ``.port``).  Every browser that connects gets its own
+follower (its own Run, Colour by and Time controls and its own scene: two
+browsers can follow two runs); one thread owns every scene update and ticks at
+most ``1 / tick_s`` times a second (10 Hz): new poses are appended as one batch
+per tick, so the message rate to browsers is bounded whatever the localizer's
+frame rate.  The trajectory is split into chunks of
 ``CHUNK_SEGMENTS`` line segments; only the chunk that changed is re-sent, so
 an update costs at most one chunk however long the run is.
 """
@@ -29,7 +31,7 @@ from server.viser.data import (
     RunData,
     RunSummary,
 )
-from server.viser.follower import AUTO_CHOICE, RunFollower
+from server.viser.follower import AUTO_CHOICE, ClientFollowers, RunFollower
 from server.viser.geometry import (
     FLOOR_RGB,
     FOOTPRINT_RGB,
@@ -50,6 +52,7 @@ from server.viser.scene import CHUNK_SEGMENTS, TRAJECTORY_Z_M, Track, Trajectory
 __all__ = [
     "AUTO_CHOICE",
     "CHUNK_SEGMENTS",
+    "ClientFollowers",
     "FLOOR_RGB",
     "FOOTPRINT_RGB",
     "LABEL_RGB",
@@ -85,10 +88,16 @@ class ViserHandle:
     """What ``start_viser`` returns; the app keeps it (``app.state.viser``) and calls ``stop()`` at shutdown."""
 
     server: viser.ViserServer
-    follower: RunFollower
+    followers: ClientFollowers
     data: Any
     host: str
     port: int
+
+    @property
+    def follower(self) -> RunFollower | None:
+        """The follower of the client that connected last (None before any has)."""
+        followers = self.followers.followers
+        return followers[-1] if followers else None
 
     @property
     def url(self) -> str:
@@ -96,7 +105,7 @@ class ViserHandle:
         return f"http://{host}:{self.port}"
 
     def stop(self) -> None:
-        self.follower.stop()
+        self.followers.stop()
         self.server.stop()
         close = getattr(self.data, "close", None)
         if close is not None:
@@ -115,8 +124,8 @@ def start_viser(settings: Any, manager: Any = None, *, data: RunData | None = No
     server = viser.ViserServer(
         host=settings.host, port=settings.viser_port, label="GroundGazer", verbose=False
     )
-    follower = RunFollower(server, data)
-    follower.start()
+    followers = ClientFollowers(server, data)
+    followers.start()
     port = server.get_port()
     log.info("viser 3D view on http://%s:%d", settings.host, port)
-    return ViserHandle(server=server, follower=follower, data=data, host=settings.host, port=port)
+    return ViserHandle(server=server, followers=followers, data=data, host=settings.host, port=port)

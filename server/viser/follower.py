@@ -1,8 +1,10 @@
 """The follower: keeps a ``TrajectoryScene`` in step with one run (live or replayed).
 
-One follower thread owns every scene update and ticks at most ``1 / tick_s``
-times a second (10 Hz): new poses are appended as one batch per tick, so the
-message rate to browsers is bounded whatever the localizer's frame rate.
+``ClientFollowers`` gives every connected browser its own ``RunFollower`` (its own
+Run, Colour by and Time controls, and its own scene), so two browsers can follow
+two runs.  One thread ticks them all at most ``1 / tick_s`` times a second (10 Hz):
+new poses are appended as one batch per tick, so the message rate to browsers is
+bounded whatever the localizer's frame rate.
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ class RunFollower:
 
     def __init__(
         self,
-        server: viser.ViserServer,
+        server: viser.ViserServer | viser.ClientHandle,
         data: RunData,
         *,
         tick_s: float = 0.1,
@@ -105,7 +107,7 @@ class RunFollower:
             disabled=True,
             hint="replay a finished run",
         )
-        self.info = gui.add_markdown("Waiting for a run…")
+        self.info = gui.add_markdown("Loading the run…")
         swatches = "".join(
             f'<span style="display:inline-flex;align-items:center;margin-right:10px">'
             f'<span style="width:10px;height:10px;border-radius:2px;margin-right:4px;background:rgb{rgb}"></span>{name}</span>'
@@ -316,3 +318,62 @@ class RunFollower:
         text = f"**{run.title}** ({mode}, {run.status})  \n{upto} frames · last {status}  \n{where}"
         if self.info.content != text:
             self.info.content = text
+
+
+class ClientFollowers:
+    """A ``RunFollower`` per connected viser client, made when it connects (with its own GUI and
+    scene) and dropped when it leaves; one thread ticks them all.  ``add(target)`` makes one for
+    any target by hand (a ``ViserServer``: a view shared by every client; tests)."""
+
+    def __init__(self, server: viser.ViserServer, data: RunData, **follower_options: Any) -> None:
+        self.server = server
+        self.data = data
+        self.follower_options = follower_options
+        self.tick_s = float(follower_options.get("tick_s", 0.1))
+        self._followers: dict[Any, RunFollower] = {}
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        server.on_client_connect(self._connect)
+        server.on_client_disconnect(self._disconnect)
+
+    def add(self, target: Any, *, key: Any = None) -> RunFollower:
+        follower = RunFollower(target, self.data, **self.follower_options)
+        with self._lock:
+            self._followers[id(target) if key is None else key] = follower
+        return follower
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        self.add(client, key=client.client_id)
+        log.info("viser: client %s connected", client.client_id)
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._followers.pop(client.client_id, None)
+
+    @property
+    def followers(self) -> list[RunFollower]:
+        with self._lock:
+            return list(self._followers.values())
+
+    def tick(self) -> None:
+        for follower in self.followers:
+            try:
+                follower.tick()
+            except Exception:  # one client's view must not stop the others
+                log.exception("viser follower: update failed")
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._loop, name="viser-followers", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            began = time.monotonic()
+            self.tick()
+            self._stop.wait(max(0.0, self.tick_s - (time.monotonic() - began)))

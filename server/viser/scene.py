@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import viser
 
 from groundgazer.floor import FloorMap
 from groundgazer.poses import Pose, PoseStatus
@@ -92,12 +91,14 @@ class _Chunk:
 
 # --------------------------------------------------------------------------- scene nodes
 class TrajectoryScene:
-    """The scene nodes of one viser server: floor, markers, robot, trajectory, labels.
+    """The scene nodes of one viser server, or of one connected client (``target``: a
+    ``ViserServer`` or a ``ClientHandle``, both have ``.scene`` and ``.atomic()``): floor,
+    markers, robot, trajectory, labels.
 
     Not thread-safe: call it from one thread (the follower's).
     """
 
-    def __init__(self, server: viser.ViserServer, *, chunk_segments: int = CHUNK_SEGMENTS) -> None:
+    def __init__(self, server: Any, *, chunk_segments: int = CHUNK_SEGMENTS) -> None:
         if chunk_segments < 1:
             raise ValueError(f"chunk_segments must be >= 1, got {chunk_segments}")
         self.server = server
@@ -168,8 +169,10 @@ class TrajectoryScene:
         )
         width_m, height_m = floor.size_m
         # From behind the floor's near edge, looking down at about 55 degrees: the whole board fills the view.
-        self.server.initial_camera.look_at = (width_m / 2, 0.45 * height_m, 0.0)
-        self.server.initial_camera.position = (
+        # (A server sets the camera new clients start with; a client its own camera.)
+        camera = getattr(self.server, "initial_camera", None) or self.server.camera
+        camera.look_at = (width_m / 2, 0.45 * height_m, 0.0)
+        camera.position = (
             width_m / 2,
             -0.15 * height_m,
             0.65 * max(width_m, height_m),

@@ -73,3 +73,37 @@ def test_dashboard_with_the_3d_view_loaded(live_server, page, screenshots):
         path=str(screenshots / "dashboard-3d-card.png"), timeout=WEBGL_SCREENSHOT_TIMEOUT_MS
     )
     assert page.gg_errors == []
+
+
+def test_two_browsers_follow_two_runs_in_the_3d_view(live_server, page, browser):
+    first = live_server.start_run("fake:30", name="first drive")
+    live_server.wait_for(
+        lambda: live_server.run(first["id"])["status"] == "finished", what="the first run to end"
+    )
+    second = live_server.start_run("fakelive:0:10", name="second drive")
+    handle = live_server.app.state.viser
+    page.goto(live_server.viser_url + "/")
+    other_context = browser.new_context(viewport={"width": 1100, "height": 720})
+    other = other_context.new_page()
+    other.goto(live_server.viser_url + "/")
+    live_server.wait_for(
+        lambda: len(handle.followers.followers) == 2, what="two viser clients with a follower each"
+    )
+    a, b = handle.followers.followers
+    assert a.run_dropdown is not b.run_dropdown  # each browser has its own controls
+    a.choose(first["id"])  # as if the first browser picked the finished run in its Run menu
+    live_server.wait_for(
+        lambda: a.state.run is not None and a.state.run.id == first["id"], what="A on run 1"
+    )
+    live_server.wait_for(
+        lambda: b.state.run is not None and b.state.run.id == second["id"], what="B on run 2"
+    )
+    assert a.scene is not b.scene and len(a.scene.track) == 30
+    # each page shows its own run in its own panel (the first browser connected first: it is A)
+    page.get_by_text("(replay, finished)").first.wait_for(timeout=30_000)
+    other.get_by_text("(live, running)").first.wait_for(timeout=30_000)
+    assert page.get_by_text("(live, running)").count() == 0
+    other_context.close()
+    live_server.wait_for(
+        lambda: len(handle.followers.followers) == 1, what="the closed browser's follower to go"
+    )

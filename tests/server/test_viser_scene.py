@@ -246,15 +246,16 @@ def test_the_apps_viser_view_follows_a_live_run_and_its_re_anchored_history(tmp_
     with TestClient(app) as client:
         handle = app.state.viser
         assert handle is not None and handle.port == settings.viser_port
-        handle.follower.reload_delay_s = 0.3
+        assert handle.follower is None  # no browser yet: nothing to draw for
+        # a follower on the server's own scene (what every client sees), ticked by the app's thread
+        follower = handle.followers.add(handle.server)
+        follower.reload_delay_s = 0.3
         run_id = client.post(
             "/api/runs", json={"source": "fakelive:40:40", "rig": rig, "floor": floor}
         ).json()["id"]
-        scene = handle.follower.scene
+        scene = follower.scene
         wait_until(
-            lambda: (
-                handle.follower.state.run is not None and handle.follower.state.run.id == run_id
-            ),
+            lambda: follower.state.run is not None and follower.state.run.id == run_id,
             what="the run",
         )
         assert scene.floor is not None and scene.floor.columns == 24  # the run's floor map
