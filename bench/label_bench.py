@@ -92,6 +92,7 @@ class SimResult:
     refined_vs_exact: list[tuple[float, float, float]] = field(default_factory=list)
     exact: list[tuple[float, float, float]] = field(default_factory=list)
     sigma: list[tuple[float, float, float]] = field(default_factory=list)
+    all_refined: list[bool] = field(default_factory=list)
     unrefined: dict[str, int] = field(default_factory=lambda: {n: 0 for n in NAMES})
     refine_ms: dict[str, list[float]] = field(
         default_factory=lambda: {"crosshair": [], "corner": []}
@@ -121,6 +122,7 @@ def bench_preset(name: str, *, frames: int, repeats: int, sigma: float, seed: in
             clicks = noisy_clicks(exact, sigma_px=sigma, seed=seed * 100_000 + k * 100 + r)
             points = np.vstack([clicks.crosshair_px[None], clicks.corners_px])
             used, covariances = points.copy(), []
+            refused = False
             for i, name_ in enumerate(NAMES):
                 started = time.perf_counter()
                 refined = refine_point(image, POINT_KIND[name_], points[i], rig=sim.rig)
@@ -130,6 +132,7 @@ def bench_preset(name: str, *, frames: int, repeats: int, sigma: float, seed: in
                     covariances.append(refined.covariance_px2)
                 else:
                     result.unrefined[name_] += 1
+                    refused = True
                     covariances.append(np.eye(2))  # kept the click: 1 px
             try:
                 raw_label = label_pose(points[0], points[1:], **kwargs)
@@ -143,6 +146,7 @@ def bench_preset(name: str, *, frames: int, repeats: int, sigma: float, seed: in
             result.refined_vs_exact.append(errors(refined_label, exact_label))
             result.exact.append(errors(exact_label, truth))
             result.sigma.append(propagate_uncertainty(J, covariances))
+            result.all_refined.append(not refused)
             result.labels += 1
         print(f"  {name}: frame {k} done", flush=True)
     return result
@@ -156,15 +160,20 @@ def sim_table(results: list[SimResult], sigma: float) -> str:
         "|---|---|---|---|---|---|",
     ]
     for res in results:
-        for what, values in (
-            ("raw clicks", res.raw),
-            ("refined clicks", res.refined),
-            ("refined, vs exact-click label", res.refined_vs_exact),
-            ("exact clicks (the geometry's floor)", res.exact),
+        every = np.ones(len(res.refined), dtype=bool)
+        refined_only = np.asarray(res.all_refined, dtype=bool)
+        for what, values, rows in (
+            ("raw clicks", res.raw, every),
+            ("refined clicks (a point that cannot be refined keeps its click)", res.refined, every),
+            ("refined clicks, labels with all four points refined", res.refined, refined_only),
+            ("refined, vs exact-click label", res.refined_vs_exact, every),
+            ("exact clicks (the geometry's floor)", res.exact, every),
         ):
-            a = np.asarray(values)
+            a = np.asarray(values)[rows]
+            if not len(a):
+                continue
             lines.append(
-                f"| {res.preset} | {res.labels} | {what} | {stats_row(a[:, 0])} | {stats_row(a[:, 1])} | {stats_row(a[:, 2])} |"
+                f"| {res.preset} | {len(a)} | {what} | {stats_row(a[:, 0])} | {stats_row(a[:, 1])} | {stats_row(a[:, 2])} |"
             )
     lines += [
         "",
