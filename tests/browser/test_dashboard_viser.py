@@ -99,10 +99,19 @@ def test_two_browsers_follow_two_runs_in_the_3d_view(live_server, page, browser)
         lambda: b.state.run is not None and b.state.run.id == second["id"], what="B on run 2"
     )
     assert a.scene is not b.scene and len(a.scene.track) == 30
-    # each page shows its own run in its own panel (the first browser connected first: it is A)
-    page.get_by_text("(replay, finished)").first.wait_for(timeout=30_000)
-    other.get_by_text("(live, running)").first.wait_for(timeout=30_000)
-    assert page.get_by_text("(live, running)").count() == 0
+
+    # each page shows its own run in its own panel (which page is A depends on which connected first)
+    def shown() -> list[tuple[int, int]]:
+        return [
+            (p.get_by_text("(replay, finished)").count(), p.get_by_text("(live, running)").count())
+            for p in (page, other)
+        ]
+
+    live_server.wait_for(
+        lambda: sorted(shown()) == [(0, 1), (1, 0)] or None,
+        timeout_s=60.0,
+        what="one page replaying run 1, the other following run 2",
+    )
     other_context.close()
     live_server.wait_for(
         lambda: len(handle.followers.followers) == 1, what="the closed browser's follower to go"
