@@ -136,6 +136,8 @@ def create_app(
         lifespan=_make_lifespan(localizer_factory, source_factory),
         dependencies=[Depends(require_token_for_writes)],
         default_response_class=SafeJSONResponse,
+        docs_url=None,  # /docs and /redoc come from server/routes/api_docs.py: no CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     errors.install(app)

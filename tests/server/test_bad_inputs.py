@@ -125,12 +125,19 @@ def _models(annotation) -> list[type[BaseModel]]:
 def test_every_request_body_refuses_non_finite_numbers():
     """Every body model (and every model inside one) derives from RequestModel."""
     bodies = {}
-    for router in ROUTERS:
-        for route in router.routes:
-            if isinstance(route, APIRoute) and route.body_field is not None:
+
+    def walk(routes) -> None:
+        for route in routes:
+            included = getattr(route, "original_router", None)  # a router included in a router
+            if included is not None:
+                walk(included.routes)
+            elif isinstance(route, APIRoute) and route.body_field is not None:
                 for model in _models(route.body_field.field_info.annotation):
                     bodies[model.__name__] = model
-    assert {"RunCreate", "LabelCreate", "PointsIn"} <= bodies.keys()
+
+    for router in ROUTERS:
+        walk(router.routes)
+    assert {"RunCreate", "LabelCreate", "PointsIn", "RefineIn", "FrameMarkCreate"} <= bodies.keys()
     assert [name for name, model in bodies.items() if not issubclass(model, RequestModel)] == []
 
 
