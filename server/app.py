@@ -1,7 +1,8 @@
 """The app factory: ``create_app(settings) -> FastAPI`` with its lifespan.
 
-Lifespan: open the database (WAL) and create missing tables (ours and the
-labeler's), mark runs a crash left 'running' as 'interrupted', start the run
+Lifespan: open the database (``Settings.db_url``: SQLite in WAL mode, or PostgreSQL) and
+bring its schema to the newest revision (``server.db.init_db``: ours and the labeler's
+tables), mark runs a crash left 'running' as 'interrupted', start the run
 manager (and the run of ``settings.start_source``), start the viser scene unless
 ``settings.viser_enabled`` is off; on shutdown stop them in reverse order (active runs
 become 'stopped', every pending pose is written).
@@ -67,7 +68,7 @@ def _make_lifespan(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         settings: Settings = app.state.settings
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        engine = create_db_engine(settings.db_path)
+        engine = create_db_engine(settings.db_url)
         init_db(engine)
         with Session(engine) as session:
             interrupted = crud.mark_interrupted_runs(session)

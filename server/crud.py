@@ -165,25 +165,57 @@ def pose_from_row(row: PoseRow) -> Pose:
 _POSE_TABLE = SQLModel.metadata.tables[PoseRow.__tablename__]  # the Core table (bulk paths)
 POSE_COLUMNS = ("run_id", *POSE_FIELD_NAMES)  # an inserted row: run_id, then Pose.to_values()
 _POSE_FIELD_COLUMNS = tuple(_POSE_TABLE.c[name] for name in POSE_FIELD_NAMES)
-_INSERT_POSES_SQL = (
-    f"INSERT INTO pose ({', '.join(POSE_COLUMNS)}) VALUES ({', '.join('?' * len(POSE_COLUMNS))})"
-)
 _KEY_COLUMNS = ("run_id", "frame")  # the primary key
 
 
 def insert_poses(
     session: Session, *, run_id: int, poses: Sequence[Pose], commit: bool = True
 ) -> int:
-    """Bulk-insert pose rows (one driver-level executemany: the ORM's bulk path is 2-3x slower);
-    returns how many."""
+    """Bulk-insert pose rows in the session's transaction; returns how many.
+
+    Each database's fastest path, both through the driver of the session's connection: COPY on
+    PostgreSQL (3-4x its executemany), one executemany of SQLAlchemy's compiled INSERT on SQLite
+    (the ORM's bulk path is 2-3x slower).  docs/benchmarks.md has the rates.
+    """
     if not poses:
         return 0
     key = (run_id,)
     rows = [key + pose.to_values() for pose in poses]
-    session.connection().exec_driver_sql(_INSERT_POSES_SQL, rows)
+    connection = session.connection()
+    if connection.dialect.name == "postgresql":
+        _copy_rows(connection, rows)
+    else:
+        connection.exec_driver_sql(_positional_insert(connection.dialect), rows)
     if commit:
         session.commit()
     return len(rows)
+
+
+def _copy_rows(connection: sa.Connection, rows: list[tuple]) -> None:
+    """``COPY pose (POSE_COLUMNS) FROM STDIN`` of ``rows`` (psycopg 3 formats every value)."""
+    quote = connection.dialect.identifier_preparer.quote
+    statement = f"COPY {quote(_POSE_TABLE.name)} ({', '.join(map(quote, POSE_COLUMNS))}) FROM STDIN"
+    driver_connection = connection.connection.driver_connection
+    assert driver_connection is not None
+    with driver_connection.cursor() as cursor, cursor.copy(statement) as copy:
+        for row in rows:
+            copy.write_row(row)
+
+
+# The pose table as an INSERT sees it: the columns in ``POSE_COLUMNS`` order, as rows are built.
+_POSE_INSERT_TABLE = sa.table(_POSE_TABLE.name, *(sa.column(name) for name in POSE_COLUMNS))
+_POSITIONAL_INSERTS: dict[str, str] = {}
+
+
+def _positional_insert(dialect: sa.Dialect) -> str:
+    """The pose INSERT compiled for ``dialect`` with positional parameters in ``POSE_COLUMNS``
+    order (as SQLite's driver takes them: rows go in as they are)."""
+    if dialect.name not in _POSITIONAL_INSERTS:
+        compiled = sa.insert(_POSE_INSERT_TABLE).compile(dialect=dialect)
+        if not compiled.positional or list(compiled.positiontup or ()) != list(POSE_COLUMNS):
+            raise ValueError(f"{dialect.name}: no positional parameters for the pose insert")
+        _POSITIONAL_INSERTS[dialect.name] = str(compiled)
+    return _POSITIONAL_INSERTS[dialect.name]
 
 
 def revise_unanchored_poses(
@@ -290,8 +322,9 @@ def iter_pose_rows(session: Session, query: PoseQuery, *, batch: int = 5000) -> 
     OFFSET, so every batch costs the same.  With a time range the frames matching it are bounded
     first through the (run_id, t, frame) index, so a window of a long run scans only that window
     (t need not grow with the frame: the time condition is applied to every batch too).
-    Each batch is its own query (pysqlite starts no transaction for SELECTs): rows written
-    meanwhile after the last batch read are included, like a live run's newest poses.
+    Each batch is its own query and snapshot (pysqlite starts no transaction for SELECTs;
+    PostgreSQL's READ COMMITTED takes one per statement): rows written meanwhile after the last
+    batch read are included, like a live run's newest poses.
     """
     if batch < 1:
         raise ValueError(f"batch must be >= 1, got {batch}")

@@ -128,6 +128,7 @@ class Label(SQLModel, table=True):
             "annotator",
             unique=True,
             sqlite_where=text("status = 'active'"),
+            postgresql_where=text("status = 'active'"),  # without it: one row per annotator ever
         ),
     )
 

@@ -10,7 +10,9 @@ reference ``run.id`` and ``pose``'s primary key ``(run_id, frame)``):
 - ``frame_record`` kept frames (JPEG files under the data dir, path relative to it).
 - ``run_event``    things that happened to a run (camera disconnects, re-anchoring, errors).
 
-Times in ``started_at`` / ``stopped_at`` / ``at`` are UTC.
+Times in ``started_at`` / ``stopped_at`` / ``at`` are UTC (SQLModel's ``UTCDateTime``: aware
+datetimes from either database).  The schema is made and changed by the migrations in
+``server/migrations`` (``server.db.init_db``), not by ``create_all``.
 """
 
 from __future__ import annotations
@@ -38,20 +40,23 @@ class RunStatus(StrEnum):
 
 # --- runs ---------------------------------------------------------------------------------------
 
+RUN_NAME_MAX = 200  # VARCHAR(200): PostgreSQL refuses a longer name where SQLite would keep it
+SOURCE_MAX = 2000
+
 
 class RunBase(SQLModel):
-    name: str = Field(default="", max_length=200)
-    source: str = Field(max_length=2000)
+    name: str = Field(default="", max_length=RUN_NAME_MAX)
+    source: str = Field(max_length=SOURCE_MAX)
 
 
 class RunCreate(SQLModel):
     """Body of ``POST /api/runs``.  ``source``: ``sim`` | ``sim:PRESET`` | ``camera:N`` | ``push`` |
     a video file | an image folder.  ``rig`` / ``floor``: paths on the server (not needed for sim)."""
 
-    source: str = Field(min_length=1, max_length=2000)
+    source: str = Field(min_length=1, max_length=SOURCE_MAX)
     rig: str | None = Field(default=None, max_length=2000)
     floor: str | None = Field(default=None, max_length=2000)
-    name: str | None = Field(default=None, max_length=200)
+    name: str | None = Field(default=None, max_length=RUN_NAME_MAX)
 
 
 class RunCounts(SQLModel):
@@ -125,7 +130,8 @@ class PoseBase(SQLModel):
     sigma_x_mm: float | None = None
     sigma_y_mm: float | None = None
     sigma_theta_deg: float | None = None
-    reason: str = ""
+    # also the database's default: rows stored before the column existed (revision 0002) have ''
+    reason: str = Field(default="", sa_column_kwargs={"server_default": ""})
 
 
 class PoseRow(PoseBase, table=True):

@@ -43,7 +43,7 @@ from server.active_run import ActiveRun, LocalizerLike, finish_fields
 from server.keeper import FrameKeeper
 from server.live import Broadcaster, Listener, LiveHub
 from server.messages import RunMessage
-from server.models import LiveStats, Run, RunCreate, RunStatus
+from server.models import RUN_NAME_MAX, LiveStats, Run, RunCreate, RunStatus
 from server.recorder import Recorder
 from server.security import InputError, checked_path
 from server.settings import Settings
@@ -280,9 +280,8 @@ class RunManager:
 
     @staticmethod
     def _default_name(spec: str) -> str:
-        if spec.startswith(SPECIAL_SOURCES):
-            return spec
-        return Path(spec).name or spec
+        name = spec if spec.startswith(SPECIAL_SOURCES) else Path(spec).name or spec
+        return name[:RUN_NAME_MAX]
 
     # --- ending ---------------------------------------------------------------------------------
 

@@ -5,9 +5,14 @@ Every field can be set from the environment (``GG_DATA_DIR=/data``,
 to ``Settings(...)`` directly (tests do that).  ``docs/server.md`` lists them
 for users.
 
+Database: ``GG_DATABASE_URL`` unset means the SQLite file ``data_dir/groundgazer.db``
+(one machine); a lab's shared server is ``postgresql+psycopg://USER:PASSWORD@HOST:5432/DB``
+(``postgresql://`` and ``postgres://`` mean the same: psycopg 3 is the driver).
+
 Data directory layout (``data_dir``)::
 
-    groundgazer.db              SQLite (WAL): runs, poses, kept frames, events (+ labels)
+    groundgazer.db              SQLite (WAL): runs, poses, kept frames, events (+ labels),
+                                unless ``database_url`` names another database
     runs/<id>/rig.yaml          the rig the run used (copied at start: the run stays reproducible)
     runs/<id>/floor.yaml        the floor map the run used
     runs/<id>/frames/000123.jpg kept frames (see ``server.runner.FrameKeeper``)
@@ -19,16 +24,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
 class Settings(BaseSettings):
     """Everything the server can be told; defaults suit a laptop on 127.0.0.1."""
 
-    model_config = SettingsConfigDict(env_prefix="GG_", extra="ignore")
+    # hide_input_in_errors: a refused value may hold a password (GG_DATABASE_URL) or the token
+    model_config = SettingsConfigDict(env_prefix="GG_", extra="ignore", hide_input_in_errors=True)
 
     data_dir: Path = Path("./groundgazer-data")
+    # None: the SQLite file ``db_path``; else a SQLAlchemy URL (sqlite:///PATH, postgresql+psycopg://...)
+    database_url: str | None = None
     host: str = "127.0.0.1"
     port: int = 8000
 
@@ -77,9 +85,34 @@ class Settings(BaseSettings):
         default_factory=dict
     )  # SimConfig fields, e.g. {"image_size": [640, 400]}
 
+    @field_validator("database_url")
+    @classmethod
+    def _known_database(cls, value: str | None) -> str | None:
+        """Empty -> None; ``postgresql://`` / ``postgres://`` -> psycopg 3; other schemes refused.
+        The reason names the scheme only: the URL may hold a password."""
+        if value is None or not value.strip():
+            return None
+        value = value.strip()
+        scheme, sep, rest = value.partition("://")
+        if not sep:
+            raise ValueError("expected a URL like postgresql+psycopg://USER:PASSWORD@HOST:5432/DB")
+        if scheme in ("postgresql", "postgres", "postgresql+psycopg"):
+            return f"postgresql+psycopg://{rest}"
+        if scheme == "sqlite":
+            return value
+        raise ValueError(
+            f"unsupported database {scheme!r}: expected postgresql+psycopg://... or sqlite:///PATH"
+        )
+
     @property
     def db_path(self) -> Path:
+        """The embedded SQLite file (used when ``database_url`` is None)."""
         return self.data_dir / "groundgazer.db"
+
+    @property
+    def db_url(self) -> str:
+        """The database the server opens: ``database_url``, or the SQLite file ``db_path``."""
+        return self.database_url or f"sqlite:///{self.db_path}"
 
     @property
     def runs_dir(self) -> Path:

@@ -132,9 +132,9 @@ class LiveBuffer:
 
 
 class DatabaseRunData:
-    """``RunData`` over the server's SQLite database plus the manager's live messages.
+    """``RunData`` over the server's database plus the manager's live messages.
 
-    Uses the manager's engine (or opens one on ``settings.db_path``), its
+    Uses the manager's engine (or opens one on ``settings.db_url``), its
     ``add_listener`` for live poses (see ``LiveBuffer``) and ``rig_and_floor``;
     without a manager it reads the database only (a live run then shows up
     ``pose_flush_interval_s`` late).
@@ -144,7 +144,7 @@ class DatabaseRunData:
         self.settings = settings
         self.manager = manager
         self._own_engine = manager is None
-        self.engine = create_db_engine(settings.db_path) if manager is None else manager.engine
+        self.engine = create_db_engine(settings.db_url) if manager is None else manager.engine
         self.live = LiveBuffer()
         self._remove_listener = manager.add_listener(self.live) if manager is not None else None
         self._files: dict[int, tuple[Rig | None, FloorMap | None]] = {}
