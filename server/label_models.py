@@ -22,12 +22,12 @@ import json
 from collections.abc import Sequence
 from datetime import datetime
 from enum import StrEnum
-from typing import Annotated
+from typing import Annotated, cast
 
 from pydantic import field_validator
-from sqlalchemy import ForeignKeyConstraint, Index, text
+from sqlalchemy import CursorResult, ForeignKeyConstraint, Index, text
 from sqlalchemy.exc import IntegrityError
-from sqlmodel import Field, Session, SQLModel, col, func, select
+from sqlmodel import Field, Session, SQLModel, col, func, select, update
 
 from labeler.geometry import LabelPose
 from labeler.records import LabelRecord
@@ -293,35 +293,57 @@ def save_label(
         supersedes_id=None if current is None else current.id,
         **_row_values(body, pose),
     )
+    raced = VersionConflict(
+        f"another request stored or removed a label of {body.annotator!r} on frame {frame.frame} "
+        "at the same time: reload",
+        current=None,
+    )
     try:
-        if current is not None:
-            current.status = LabelStatus.SUPERSEDED
-            current.ended_at = now
-            session.add(current)
-            session.flush()  # the old row leaves the unique 'active' index before the new one enters
+        # the old row leaves the unique 'active' index before the new one enters
+        if current is not None and not _end_if_active(
+            session, current, LabelStatus.SUPERSEDED, at=now
+        ):
+            raise raced
         session.add(label)
         session.flush()
         if current is not None:
             current.superseded_by_id = label.id
             session.add(current)
         session.commit()
-    except IntegrityError:
+    except (IntegrityError, VersionConflict):
         session.rollback()
-        raise VersionConflict(
-            f"another request stored a label of {body.annotator!r} on frame {frame.frame} at the same time: reload",
-            current=active_label(
-                session, run_id=run_id, frame=frame.frame, annotator=body.annotator
-            ),
-        ) from None
+        raced.current = active_label(
+            session, run_id=run_id, frame=frame.frame, annotator=body.annotator
+        )
+        raise raced from None
     session.refresh(label)
     return label
 
 
+def _end_if_active(session: Session, label: Label, status: LabelStatus, *, at: datetime) -> bool:
+    """Mark ``label`` superseded or deleted, in one conditional UPDATE (``WHERE status =
+    'active'``); False if another request ended it since it was read.  Of two requests racing
+    to end one label exactly one wins, on SQLite (one writer at a time) and on PostgreSQL (the
+    second UPDATE waits for the first's row lock, then re-checks its condition)."""
+    ended = session.execute(
+        update(Label)
+        .where(col(Label.id) == label.id, col(Label.status) == LabelStatus.ACTIVE)
+        .values(status=status, ended_at=at)
+    )
+    return cast(CursorResult, ended).rowcount == 1
+
+
 def delete_label(session: Session, *, label: Label) -> Label:
-    """Mark an active label deleted (kept in the history)."""
-    label.status = LabelStatus.DELETED
-    label.ended_at = utc_now()
-    session.add(label)
+    """Mark an active label deleted (kept in the history).  Raises VersionConflict when another
+    request superseded or deleted it since it was read."""
+    if not _end_if_active(session, label, LabelStatus.DELETED, at=utc_now()):
+        session.rollback()
+        raise VersionConflict(
+            f"label {label.id} was replaced or deleted by another request meanwhile: reload",
+            current=active_label(
+                session, run_id=label.run_id, frame=label.frame, annotator=label.annotator
+            ),
+        )
     session.commit()
     session.refresh(label)
     return label

@@ -345,7 +345,10 @@ def remove_label(
             status.HTTP_409_CONFLICT,
             detail=f"label {label.id} is version {label.version}, not {expected}: reload",
         )
-    return delete_label(session, label=label).to_public()
+    try:
+        return delete_label(session, label=label).to_public()
+    except VersionConflict as exc:
+        return conflict(exc)
 
 
 @router.get("/runs/{run_id}/labels", response_model=LabelsPublic)

@@ -32,3 +32,9 @@ def test_another_database_is_refused_without_showing_the_password(tmp_path, caps
     assert main(["serve", "--data-dir", str(tmp_path)]) == 2
     error = capsys.readouterr().err
     assert "unsupported database 'oracle'" in error and "hunter2" not in error
+
+
+def test_the_database_fixture_sends_every_server_of_the_test_there(make_client, database):
+    """The parametrised cases really run on their database (not twice on SQLite)."""
+    assert make_client().app.state.engine.dialect.name == database
+    assert (Settings().database_url is not None) == (database == "postgresql")

@@ -11,6 +11,8 @@ from fastapi.testclient import TestClient
 from groundgazer.poses import CSV_COLUMNS, read_poses_csv
 from server.testing import fake_app, fake_pose, wait_for_status, write_rig_and_floor
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):

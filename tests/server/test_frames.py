@@ -11,6 +11,8 @@ from fastapi.testclient import TestClient
 
 from server.testing import fake_app, wait_for_status, write_rig_and_floor
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 
 def decode(content: bytes) -> np.ndarray:
     image = cv2.imdecode(np.frombuffer(content, np.uint8), cv2.IMREAD_COLOR)

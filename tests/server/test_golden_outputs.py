@@ -30,6 +30,8 @@ from server.testing import (
     write_rig_and_floor,
 )
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 GOLDEN = Path(__file__).parent / "golden"
 
 

@@ -10,6 +10,8 @@ from fastapi.testclient import TestClient
 
 from server.testing import fake_app, fake_image, write_rig_and_floor
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 
 @pytest.fixture
 def inputs(tmp_path):

@@ -18,6 +18,8 @@ from server.live import LiveHub
 from server.messages import EventMessage, PoseMessage
 from server.testing import FakeLocalizer, ServerThread, fake_app
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 POSE_FIELDS = CSV_COLUMNS  # the CSV fields every streamed pose carries
 
 

@@ -8,6 +8,8 @@ from fastapi.testclient import TestClient
 from groundgazer.floor import default_floor
 from server.testing import fake_app, free_port, wait_for_status
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 
 def make_client(tmp_path, **settings) -> TestClient:
     return TestClient(fake_app(tmp_path / "data", **settings))

@@ -11,13 +11,17 @@ import textwrap
 import time
 
 import httpx
+import pytest
 from fastapi.testclient import TestClient
 from sqlmodel import Session
 
 from groundgazer.poses import Pose, PoseStatus
 from server import crud
 from server.db import create_db_engine, init_db
+from server.settings import Settings
 from server.testing import fake_app, free_port, wait_for_status, write_rig_and_floor
+
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
 
 
 def test_a_new_app_on_the_same_data_dir_shows_earlier_runs(tmp_path):
@@ -48,7 +52,7 @@ def test_a_new_app_on_the_same_data_dir_shows_earlier_runs(tmp_path):
 
 def test_a_run_left_running_is_marked_interrupted(tmp_path):
     data = tmp_path / "data"
-    engine = create_db_engine(data / "groundgazer.db")
+    engine = create_db_engine(Settings(data_dir=data).db_url)
     init_db(engine)
     with Session(engine) as session:  # what a crash leaves behind
         run_id = crud.create_run(session, source="camera:0", name="crashed").id

@@ -20,6 +20,8 @@ from server.testing import (
     wait_for_status,
 )
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 
 class BurstThenIdleSource(FakeSource):
     """A live source that delivers ``count`` frames at ``fps`` and then stays open without new

@@ -8,6 +8,8 @@ from starlette.websockets import WebSocketDisconnect
 
 from server.testing import fake_app, fake_image, wait_for_status
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 TOKEN = "s3cret-token"
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from sqlmodel import Session
 
 from groundgazer.floor import default_floor
@@ -9,10 +10,13 @@ from groundgazer.geometry import SE2
 from groundgazer.poses import Pose, PoseReason, PoseStatus
 from server import crud
 from server.db import create_db_engine, init_db
+from server.settings import Settings
+
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
 
 
 def test_anchoring_a_segment_revises_its_poses_only(tmp_path):
-    engine = create_db_engine(tmp_path / "groundgazer.db")
+    engine = create_db_engine(Settings(data_dir=tmp_path).db_url)
     init_db(engine)
     floor = default_floor()
     with Session(engine) as session:

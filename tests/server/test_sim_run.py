@@ -10,6 +10,8 @@ from groundgazer.poses import read_poses_csv
 from server.app import create_app
 from server.settings import Settings
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 SMALL_SIM = {"image_size": [640, 400], "supersampling": 2}
 FRAMES = 10
 

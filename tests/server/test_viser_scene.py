@@ -23,6 +23,8 @@ from server.viser import (
     marker_geometry,
 )
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 
 @pytest.fixture
 def viser_server():
