@@ -16,9 +16,10 @@ RUN pip install . \
     && useradd --create-home --uid 1000 groundgazer \
     && mkdir -p /data && chown groundgazer /data
 
-# static/ is not package data: run from the source tree so the server finds /app/static.
-ENV PYTHONPATH=/app \
-    GG_HOST=0.0.0.0 \
+# The installed package has everything (static/ ships inside it); /app is only the build input.
+# Listening on 0.0.0.0 (the container's interface) needs an API token: docker run -e GG_API_TOKEN=...
+# (docker-compose.yml passes it as a required variable).
+ENV GG_HOST=0.0.0.0 \
     GG_DATA_DIR=/data \
     GG_PORT=8000 \
     GG_VISER_PORT=8081

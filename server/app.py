@@ -18,7 +18,6 @@ import asyncio
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -32,6 +31,7 @@ from server.db import create_db_engine, init_db
 from server.live import LiveHub
 from server.models import RunCreate
 from server.routes import frames, health, labels, live, pages, poses, push, runs, scores
+from server.routes.pages import STATIC_DIR
 from server.runner import LocalizerFactory, RunManager, SourceFactory
 from server.security import require_token_for_writes
 from server.settings import Settings
@@ -39,7 +39,6 @@ from server.viser import ViserHandle, start_viser
 
 log = logging.getLogger(__name__)
 
-STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 # Order matters only for the OpenAPI page.
 ROUTERS = (
     health.router,

@@ -1,6 +1,7 @@
 """The browser pages and what the dashboard needs besides the core API.
 
-- ``GET /``, ``/label``, ``/score``: ``static/index.html`` (dashboard), ``label.html``, ``score.html``.
+- ``GET /``, ``/label``, ``/score``: ``static/index.html`` (dashboard), ``label.html``, ``score.html``
+  (``STATIC_DIR``; the app serves the rest of it under ``/static``).
 - ``GET /api/runs/{id}/floor``: the run's floor map as JSON (the ``floor.yaml`` fields plus ``size_m``).
 - ``GET /api/viser``: whether the viser 3D view runs and on which port (the dashboard embeds it).
 """
@@ -19,7 +20,15 @@ from server.viser import ViserHandle
 
 router = APIRouter()
 
-STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
+
+def _static_dir() -> Path:
+    """The browser pages: ``server/static`` in an installed wheel (the build puts the source
+    tree's top-level ``static/`` there), else that ``static/`` (editable install, tests)."""
+    installed = Path(__file__).resolve().parents[1] / "static"
+    return installed if installed.is_dir() else Path(__file__).resolve().parents[2] / "static"
+
+
+STATIC_DIR = _static_dir()
 PAGES = {"/": "index.html", "/label": "label.html", "/score": "score.html"}
 NO_CACHE = {"Cache-Control": "no-cache"}  # revalidate: a new version of the page shows on reload
 
