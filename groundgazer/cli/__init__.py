@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "simulate",
     "localize",
     "score",
+    "export",
     "calibrate",
     "floor",
     "check",

@@ -55,12 +55,23 @@ def add_server_arguments(
     parser.add_argument("--no-viser", action="store_true", help="do not start the viser 3D view")
 
 
-def settings_from_args(args: argparse.Namespace, **extra: Any):
-    """``Settings`` from the environment, overridden by the given command-line options."""
+def make_settings(**overrides: Any):
+    """``Settings`` from the environment with ``overrides``; a refused value is a one-line
+    GroundGazerError naming the setting."""
     from pydantic import ValidationError
 
     from server.settings import Settings
 
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise GroundGazerError(f"setting {where}: {first['msg']}") from None
+
+
+def settings_from_args(args: argparse.Namespace, **extra: Any):
+    """``Settings`` from the environment, overridden by the given command-line options."""
     overrides: dict[str, Any] = dict(extra)
     if args.host:
         overrides["host"] = args.host
@@ -72,12 +83,7 @@ def settings_from_args(args: argparse.Namespace, **extra: Any):
         overrides["viser_port"] = args.viser_port
     if args.no_viser:
         overrides["viser_enabled"] = False
-    try:
-        return Settings(**overrides)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"])
-        raise GroundGazerError(f"setting {where}: {first['msg']}") from None
+    return make_settings(**overrides)
 
 
 def check_start_inputs(settings) -> None:

@@ -1,21 +1,27 @@
-"""Pose history: pages with time ranges, and streamed CSV / TUM exports.
+"""Pose history: pages with time ranges, streamed CSV / TUM exports, and a ROS 2 bag (MCAP).
 
 Rows are read as plain column tuples (``crud.query_pose_rows`` / ``crud.iter_pose_rows``) for the
 ``PoseQuery`` the request's parameters make, and rendered by ``server.pose_text``: no ORM
 object, ``Pose`` or pydantic model per row.  Exports are streamed in batches of
-``EXPORT_BATCH_ROWS`` (keyset pagination by frame).
+``EXPORT_BATCH_ROWS`` (keyset pagination by frame).  The bag is written with
+``groundgazer.rosbag`` into a temporary folder, served, then deleted.
 """
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response, status
-from fastapi.responses import StreamingResponse
+from fastapi.responses import FileResponse, StreamingResponse
 from sqlalchemy import Engine
 from sqlmodel import Session
+from starlette.background import BackgroundTask
 
+from groundgazer.rosbag import bag_storage_file, write_pose_bag
 from server import crud
 from server.crud import PoseQuery
 from server.deps import SessionDep
@@ -107,4 +113,27 @@ def export_tum(
         export_chunks(request.app.state.engine, query, header=TUM_HEADER, render=tum_text),
         media_type="text/plain",
         headers={"Content-Disposition": f'attachment; filename="run-{run_id}-poses.tum"'},
+    )
+
+
+@router.get("/{run_id}/poses.mcap", response_class=FileResponse)
+def export_mcap(run_id: int, query: RangeDep, session: SessionDep) -> FileResponse:
+    """The run's poses as the MCAP file of a ROS 2 bag (rosbag2): ``/groundgazer/pose``
+    (PoseStamped, frame ``floor``), ``/groundgazer/pose_with_covariance`` (the sigmas) and
+    ``/groundgazer/status`` (DiagnosticArray, every frame), stamped with the pose's t.  Opens in
+    Foxglove and ``ros2 bag``; evo reads the rosbag2 folder ``groundgazer export RUN --format
+    mcap`` writes around the same file (docs/server.md, "Exports")."""
+    get_run_or_404(session, run_id)
+    folder = Path(tempfile.mkdtemp(prefix="gg-bag-"))
+    try:
+        bag = folder / f"run-{run_id}-poses"
+        write_pose_bag(crud.iter_poses(session, query), bag)
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    return FileResponse(
+        bag_storage_file(bag),
+        media_type="application/x-mcap",
+        filename=bag_storage_file(bag).name,
+        background=BackgroundTask(shutil.rmtree, folder, ignore_errors=True),
     )
