@@ -1,6 +1,14 @@
-"""Server benchmark: pose storage rate, WebSocket fan-out latency, history queries over 1M poses.
+"""Server benchmark: pose storage rate, WebSocket fan-out latency, history queries over 1M poses,
+on SQLite and PostgreSQL side by side in one run.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/server_bench.py [--poses 1000000] [--clients 50] [--rate 30] [--seconds 10]
+        [--databases sqlite,postgresql]
+
+Databases: SQLite is the data dir's file (WAL, synchronous=NORMAL); PostgreSQL is a throwaway
+server of Debian's package on this machine (tests/postgres.py) with its default durability
+(fsync on, synchronous_commit on), reached over a unix socket, VACUUM ANALYZE after the load
+(what autovacuum does on a lab server).  Steps 1, 3 and 4 run once per database; the fan-out
+(2.) involves no database and runs once.
 
 1. Poses stored per second: the recorder's batched inserts (what a run does), and
    ``crud.insert_poses`` in 10k batches (how the million poses of 3. are loaded).
@@ -13,9 +21,10 @@
 4. Pose history as a whole: a run of ``--export-poses`` poses (every 50th frame without a
    pose), ``GET /api/runs/{id}/poses?limit=20000`` (JSON) and the streamed ``poses.csv`` /
    ``poses.tum`` exports, in the server process (query + text, no HTTP) and over HTTP
-   (the whole body read; median of ``--repeats``).  The HTTP client runs in the server's
-   process and shares its GIL: an outside client (curl) sees 10-30 ms less for the JSON page.
-Prints one table; the lead copies it into docs/benchmarks.md.
+   (the whole body read; median of ``--repeats``), and the ROS 2 bag (``poses.mcap``, one
+   request).  The HTTP client runs in the server's process and shares its GIL: an outside
+   client (curl) sees 10-30 ms less for the JSON page.
+Prints one table (a column per database); the lead copies it into docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -38,6 +47,8 @@ from sqlmodel import Session
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import sqlalchemy as sa  # noqa: E402
+
 from groundgazer.poses import Pose, PoseStatus  # noqa: E402
 from server import crud  # noqa: E402
 from server.crud import PoseQuery  # noqa: E402
@@ -45,6 +56,7 @@ from server.db import create_db_engine, init_db  # noqa: E402
 from server.messages import PoseMessage  # noqa: E402
 from server.recorder import Recorder  # noqa: E402
 from server.testing import ServerThread, fake_app  # noqa: E402
+from tests.postgres import ThrowawayPostgres  # noqa: E402
 
 RATE_HZ_DEFAULT = 30.0
 
@@ -83,8 +95,8 @@ def poses_with_gaps(count: int, *, rate_hz: float = RATE_HZ_DEFAULT) -> list[Pos
     ]
 
 
-def bench_storage(data_dir: Path, *, count: int) -> dict[str, float]:
-    engine = create_db_engine(data_dir / "storage.db")
+def bench_storage(url: str, *, count: int) -> dict[str, float]:
+    engine = create_db_engine(url)
     init_db(engine)
     with Session(engine) as session:
         run_id = crud.create_run(session, source="bench").id
@@ -100,9 +112,8 @@ def bench_storage(data_dir: Path, *, count: int) -> dict[str, float]:
     return {"recorder_poses_per_s": recorder_rate}
 
 
-def load_million(data_dir: Path, *, count: int) -> tuple[Path, int, float]:
-    db_path = data_dir / "groundgazer.db"
-    engine = create_db_engine(db_path)
+def load_million(url: str, *, count: int) -> tuple[int, float]:
+    engine = create_db_engine(url)
     init_db(engine)
     with Session(engine) as session:
         other = crud.create_run(session, source="other", status="stopped").id
@@ -119,13 +130,23 @@ def load_million(data_dir: Path, *, count: int) -> tuple[Path, int, float]:
             )
     rate = count / (time.perf_counter() - started)
     engine.dispose()
-    return db_path, run_id, rate
+    return run_id, rate
+
+
+def settle(url: str) -> None:
+    """PostgreSQL: VACUUM ANALYZE after the bulk load (what autovacuum does on a lab server: the
+    visibility map lets the count use the index alone).  Nothing to do on SQLite."""
+    engine = create_db_engine(url)
+    if engine.dialect.name == "postgresql":
+        with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:
+            connection.execute(sa.text("VACUUM ANALYZE"))
+    engine.dispose()
 
 
 def bench_history(
-    data_dir: Path, run_id: int, *, count: int, url: str | None, windows: int = 30
+    db_url: str, run_id: int, *, count: int, url: str | None, windows: int = 30
 ) -> dict[str, float]:
-    engine = create_db_engine(data_dir / "groundgazer.db")
+    engine = create_db_engine(db_url)
     span_s = count / RATE_HZ_DEFAULT
     rng = random.Random(0)
     starts = [rng.uniform(0, span_s - 60) for _ in range(windows)]
@@ -167,8 +188,8 @@ def bench_history(
     return result
 
 
-def load_export_run(db_path: Path, *, count: int) -> int:
-    engine = create_db_engine(db_path)
+def load_export_run(db_url: str, *, count: int) -> int:
+    engine = create_db_engine(db_url)
     init_db(engine)
     poses = poses_with_gaps(count)
     with Session(engine) as session:
@@ -190,14 +211,14 @@ def _median_ms(call, repeats: int) -> float:
 
 
 def bench_exports(
-    db_path: Path, run_id: int, *, count: int, json_rows: int, url: str, repeats: int
+    db_url: str, run_id: int, *, count: int, json_rows: int, url: str, repeats: int
 ) -> dict[str, float]:
     """Whole-history reads of one run: in the server process (what the route handlers compute)
     and over HTTP."""
     from server.pose_text import CSV_HEADER, TUM_HEADER, csv_lines, poses_json, tum_text
     from server.routes.poses import export_chunks
 
-    engine = create_db_engine(db_path)
+    engine = create_db_engine(db_url)
 
     def json_in_process() -> None:
         with Session(engine) as session:
@@ -229,6 +250,7 @@ def bench_exports(
             "json_http_ms": _median_ms(lambda: get("poses", limit=json_rows), repeats),
             "csv_http_ms": _median_ms(lambda: get("poses.csv"), repeats),
             "tum_http_ms": _median_ms(lambda: get("poses.tum"), repeats),
+            "mcap_http_ms": _median_ms(lambda: get("poses.mcap"), 1),
         }
     return result
 
@@ -307,6 +329,39 @@ def bench_fanout(
     }
 
 
+def bench_database(
+    name: str, db_url: str, data_dir: Path, args: argparse.Namespace, server: ServerThread | None
+) -> dict[str, float]:
+    """Steps 1, 3, 4 on one database; ``data_dir`` holds the app's files (and SQLite's file)."""
+    started = time.perf_counter()
+
+    def stage(what: str) -> None:
+        print(
+            f"{name}: {what} ({time.perf_counter() - started:.0f} s)", file=sys.stderr, flush=True
+        )
+
+    stage("storage")
+    storage = bench_storage(db_url, count=args.store)
+    stage(f"loading {args.poses:,} poses")
+    run_id, load_rate = load_million(db_url, count=args.poses)
+    export_run = load_export_run(db_url, count=args.export_poses)
+    settle(db_url)
+    app = fake_app(data_dir, database_url=db_url, ws_queue_size=256)
+    with ServerThread(app) as url:
+        stage("history and exports")
+        history = bench_history(db_url, run_id, count=args.poses, url=url)
+        exports = bench_exports(
+            db_url,
+            export_run,
+            count=args.export_poses,
+            json_rows=min(args.json_poses, args.export_poses),
+            url=url,
+            repeats=args.repeats,
+        )
+    stage("done")
+    return storage | {"load_poses_per_s": load_rate, "run_id": run_id} | history | exports
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=1_000_000, help="poses in the history run")
@@ -323,81 +378,76 @@ def main() -> int:
         "--json-poses", type=int, default=20_000, help="poses in one JSON page of that run"
     )
     parser.add_argument("--repeats", type=int, default=5, help="repeats of each export timing")
+    parser.add_argument(
+        "--databases", default="sqlite,postgresql", help="comma-separated: sqlite, postgresql"
+    )
     args = parser.parse_args()
+    databases = [name.strip() for name in args.databases.split(",") if name.strip()]
 
-    rows: list[tuple[str, str]] = []
+    results: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="gg-bench-") as tmp:
-        data_dir = Path(tmp)
-        storage = bench_storage(data_dir, count=args.store)
-        rows.append(
-            (
-                f"recorder: poses stored per second ({args.store:,} poses)",
-                f"{storage['recorder_poses_per_s']:,.0f}",
-            )
-        )
-        db_path, run_id, load_rate = load_million(data_dir, count=args.poses)
-        export_run = load_export_run(db_path, count=args.export_poses)
-        rows.append(
-            (
-                f"crud.insert_poses: poses per second ({args.poses:,} in 10k batches)",
-                f"{load_rate:,.0f}",
-            )
-        )
-
-        app = fake_app(data_dir, ws_queue_size=256)
+        for name in databases:
+            data_dir = Path(tmp) / name
+            data_dir.mkdir()
+            if name == "sqlite":
+                results[name] = bench_database(
+                    name, f"sqlite:///{data_dir / 'groundgazer.db'}", data_dir, args, None
+                )
+            elif name == "postgresql":
+                with ThrowawayPostgres(fast=False) as postgres:
+                    results[name] = bench_database(
+                        name, postgres.create_database("bench"), data_dir, args, None
+                    )
+            else:
+                parser.error(f"--databases: unknown {name!r} (expected sqlite, postgresql)")
+        print("fan-out", file=sys.stderr, flush=True)
+        fan_dir = Path(tmp) / "fanout"
+        engine = create_db_engine(fan_dir / "groundgazer.db")
+        init_db(engine)
+        with Session(engine) as session:
+            fan_run = crud.create_run(session, source="fan-out", status="stopped").id
+        engine.dispose()
+        app = fake_app(fan_dir, ws_queue_size=256)
         server = ServerThread(app)
-        with server as url:
+        with server:
             fan = bench_fanout(
-                app, server, run_id, clients=args.clients, rate_hz=args.rate, seconds=args.seconds
+                app, server, fan_run, clients=args.clients, rate_hz=args.rate, seconds=args.seconds
             )
-            history = bench_history(data_dir, run_id, count=args.poses, url=url)
-            exports = bench_exports(
-                db_path,
-                export_run,
-                count=args.export_poses,
-                json_rows=min(args.json_poses, args.export_poses),
-                url=url,
-                repeats=args.repeats,
-            )
-        rows += [
-            (
-                f"fan-out: {fan['fanout_clients']} WS clients x {fan['fanout_published']} poses at {args.rate:g}/s: lost",
-                f"{fan['fanout_lost_total']}",
-            ),
-            (
-                "fan-out latency p50 / p99 / max (ms)",
-                f"{fan['fanout_p50_ms']:.2f} / {fan['fanout_p99_ms']:.2f} / {fan['fanout_max_ms']:.2f}",
-            ),
-            (
-                f"history: 60 s window of {args.poses:,} poses, crud p50 / max (ms)",
-                f"{history['query_crud_p50_ms']:.1f} / {history['query_crud_max_ms']:.1f}",
-            ),
-            (
-                "history: same over HTTP p50 / max (ms)",
-                f"{history['query_http_p50_ms']:.1f} / {history['query_http_max_ms']:.1f}",
-            ),
-            (
-                "history: first page of the whole run + count (ms)",
-                f"{history['query_whole_run_ms']:.1f}",
-            ),
-            (
-                f"JSON page of {min(args.json_poses, args.export_poses):,} poses: in process / over HTTP (ms)",
-                f"{exports['json_process_ms']:.0f} / {exports['json_http_ms']:.0f}",
-            ),
-            (
-                f"CSV export of {args.export_poses:,} poses: in process / over HTTP (ms)",
-                f"{exports['csv_process_ms']:.0f} / {exports['csv_http_ms']:.0f}",
-            ),
-            (
-                f"TUM export of {args.export_poses:,} poses: in process / over HTTP (ms)",
-                f"{exports['tum_process_ms']:.0f} / {exports['tum_http_ms']:.0f}",
-            ),
-        ]
-    width = max(len(name) for name, _ in rows)
-    print(f"{'measure'.ljust(width)} | value")
-    print(f"{'-' * width}-|------")
-    for name, value in rows:
-        print(f"{name.ljust(width)} | {value}")
+
+    json_rows = min(args.json_poses, args.export_poses)
+    measures = [
+        (f"recorder: poses stored per second ({args.store:,} poses)", "recorder_poses_per_s", "{:,.0f}"),
+        (f"crud.insert_poses: poses per second ({args.poses:,} in 10k batches)", "load_poses_per_s", "{:,.0f}"),
+        (f"history: 60 s window of {args.poses:,} poses, crud p50 / max (ms)", ("query_crud_p50_ms", "query_crud_max_ms"), "{:.1f}"),
+        ("history: same over HTTP p50 / max (ms)", ("query_http_p50_ms", "query_http_max_ms"), "{:.1f}"),
+        ("history: first page of the whole run + count (ms)", "query_whole_run_ms", "{:.1f}"),
+        (f"JSON page of {json_rows:,} poses: in process / over HTTP (ms)", ("json_process_ms", "json_http_ms"), "{:.0f}"),
+        (f"CSV export of {args.export_poses:,} poses: in process / over HTTP (ms)", ("csv_process_ms", "csv_http_ms"), "{:.0f}"),
+        (f"TUM export of {args.export_poses:,} poses: in process / over HTTP (ms)", ("tum_process_ms", "tum_http_ms"), "{:.0f}"),
+        (f"ROS 2 bag (poses.mcap) of {args.export_poses:,} poses over HTTP (ms)", "mcap_http_ms", "{:.0f}"),
+    ]  # fmt: skip
+    rows = []
+    for label, keys, fmt in measures:
+        keys = (keys,) if isinstance(keys, str) else keys
+        rows.append(
+            (label, [" / ".join(fmt.format(results[db][key]) for key in keys) for db in databases])
+        )
+    rows += [
+        (
+            f"fan-out: {fan['fanout_clients']} WS clients x {fan['fanout_published']} poses at {args.rate:g}/s: lost",
+            [f"{fan['fanout_lost_total']}"],
+        ),
+        (
+            "fan-out latency p50 / p99 / max (ms)",
+            [
+                f"{fan['fanout_p50_ms']:.2f} / {fan['fanout_p99_ms']:.2f} / {fan['fanout_max_ms']:.2f}"
+            ],
+        ),
+    ]
+    print(f"| measure | {' | '.join(databases)} |")
+    print(f"|---|{'---|' * len(databases)}")
+    for label, values in rows:
+        print(f"| {label} | {' | '.join(values)} |")
     return 0
 
 
