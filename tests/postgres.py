@@ -86,7 +86,13 @@ class ThrowawayPostgres:
     def _start(self) -> None:
         assert self.folder is not None
         if os.geteuid() == 0:
-            owner = pwd.getpwnam("postgres")
+            try:
+                owner = pwd.getpwnam("postgres")
+            except KeyError:
+                raise RuntimeError(
+                    "running as root, but there is no 'postgres' user to run the server as "
+                    "(Debian's postgresql package creates it)"
+                ) from None
             os.chown(self.folder, owner.pw_uid, owner.pw_gid)
         data = self.folder / "data"
         self._run(
