@@ -189,6 +189,11 @@ class FrameSource:
     def close(self) -> None:
         """Release the device or file; safe to call twice and from another thread."""
 
+    def discard_pending(self) -> int:
+        """Frames received but not yet yielded, thrown away (a run stopped before taking them):
+        counted in ``dropped``; returns how many."""
+        return 0
+
     def __len__(self) -> int:
         raise TypeError(f"{type(self).__name__} has no fixed length")
 
@@ -660,6 +665,22 @@ class PushSource(FrameSource):
             if frame is None:
                 return
             yield frame
+
+    def discard_pending(self) -> int:
+        discarded = 0
+        while True:
+            try:
+                frame = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if frame is None:  # the end marker of close(): keep it for frames()
+                with contextlib.suppress(queue.Full):
+                    self._queue.put_nowait(None)
+                break
+            discarded += 1
+        with self._lock:
+            self.dropped += discarded
+        return discarded
 
     def close(self) -> None:
         """No more pushes; frames already queued are still delivered (none is dropped)."""

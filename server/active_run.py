@@ -68,6 +68,13 @@ class LatestFrame:
             self._frame = frame
             self._cond.notify()
 
+    def discard(self) -> None:
+        """Throw away an unconsumed frame (counted in ``dropped``)."""
+        with self._cond:
+            if self._frame is not None:
+                self.dropped += 1
+                self._frame = None
+
     def close(self, error: BaseException | None = None) -> None:
         with self._cond:
             self._closed = True
@@ -202,6 +209,7 @@ class ActiveRun:
                 self._process(frame)
             if self._stop.is_set():
                 status = RunStatus.STOPPED
+                self._discard_pending()
         except Exception as exc:
             log.exception("run %d failed", self.run_id)
             status, error = RunStatus.FAILED, f"{type(exc).__name__}: {exc}"
@@ -212,6 +220,12 @@ class ActiveRun:
                 log.exception("run %d: closing the source failed", self.run_id)
             self._update_counts()
             self.on_end(self, status, error)
+
+    def _discard_pending(self) -> None:
+        """A stopped run takes no more frames: those already received count as dropped."""
+        if self.mailbox is not None:
+            self.mailbox.discard()
+        self.source.discard_pending()
 
     def _process(self, frame: SourceFrame) -> None:
         counters = self.counters

@@ -1,7 +1,8 @@
 """The app factory: ``create_app(settings) -> FastAPI`` with its lifespan.
 
-Lifespan: open the database (WAL) and create missing tables (ours and the
-labeler's), mark runs a crash left 'running' as 'interrupted', start the run
+Lifespan: open the database (``Settings.db_url``: SQLite in WAL mode, or PostgreSQL) and
+bring its schema to the newest revision (``server.db.init_db``: ours and the labeler's
+tables), mark runs a crash left 'running' as 'interrupted', start the run
 manager (and the run of ``settings.start_source``), start the viser scene unless
 ``settings.viser_enabled`` is off; on shutdown stop them in reverse order (active runs
 become 'stopped', every pending pose is written).
@@ -17,7 +18,6 @@ import asyncio
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.responses import JSONResponse
@@ -34,6 +34,7 @@ from server.live import LiveHub
 from server.logs import install_redaction
 from server.models import RunCreate
 from server.routes import frames, health, labels, live, pages, poses, push, runs, scores
+from server.routes.pages import STATIC_DIR
 from server.runner import LocalizerFactory, RunManager, SourceFactory
 from server.security import exposure_error, require_token_for_writes
 from server.settings import Settings
@@ -41,7 +42,6 @@ from server.viser import ViserHandle, start_viser
 
 log = logging.getLogger(__name__)
 
-STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 # Order matters only for the OpenAPI page.
 ROUTERS = (
     health.router,
@@ -77,7 +77,7 @@ def _make_lifespan(
         settings: Settings = app.state.settings
         install_redaction()  # after uvicorn configured logging: no token in an access log line
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        engine = create_db_engine(settings.db_path)
+        engine = create_db_engine(settings.db_url)
         init_db(engine)
         with Session(engine) as session:
             interrupted = crud.mark_interrupted_runs(session)

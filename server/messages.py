@@ -10,7 +10,8 @@ shared by every WebSocket client and listener (compact separators, ASCII).
 - ``ReanchorMessage``  the run was anchored at ``frame``: the stored unanchored poses of frames
                        ``from_frame`` (null: any) up to it (the localizer's relative segment)
                        were revised by ``translation_m`` / ``angle_deg`` (T_world_start; apply
-                       ``p_W = R(angle) p + translation`` and ``theta += angle`` to poses you kept).
+                       ``p_W = R(angle) p + translation`` and ``theta += angle`` to poses you kept;
+                       at +-90 deg ``sigma_x_mm`` and ``sigma_y_mm`` swap).
 - ``EventMessage``     something happened (``kind``, ``message``), e.g. a camera disconnect.
 """
 

@@ -44,6 +44,9 @@ def fake_pose(frame: int, t: float, *, anchored: bool = True) -> Pose:
         PoseStatus.MEASURED,
         anchored,
         (int(x_m * 6), int(y_m * 6)),
+        0.05,  # one-sigma errors, as the real localizer reports them
+        0.04,
+        0.01,
     )
 
 

@@ -17,9 +17,10 @@ Two independent parts, both in lattice units (squares) at the crosshair:
 
 Line centres of neighbouring profiles are not independent (speckle, JPEG
 blocks and the laser's own width span several profiles) and a homography has
-more freedom than the affine model: the factors below were measured on the
-simulator presets so that |error| <= 2 sigma holds for about 95 % of frames
-(docs/localizer.md, "Uncertainty").  What one frame cannot see (print and
+more freedom than the affine model: the factors below were fitted on the
+simulator's drives (paper, hard, real, real-layout, 200 frames each, and the
+real preset's faults one at a time) so that |error| <= 2 sigma holds for 92-98 %
+of frames on each (docs/localizer.md, "Uncertainty").  What one frame cannot see (print and
 calibration limits, small biases) is ``LocalizerConfig.sigma_floor_m`` /
 ``sigma_floor_deg``, added in quadrature.
 """
@@ -34,7 +35,8 @@ from groundgazer.localize.corners import LatticeHomography, RefinedCorners
 from groundgazer.localize.crosshair import LINE_SAMPLE_CORRELATION, CrosshairFit, LineFit
 
 LINE_CORRELATION = LINE_SAMPLE_CORRELATION  # profiles per independent line-centre sample
-HOMOGRAPHY_FACTOR = 2.0  # variance of a homography fit relative to the affine model
+HOMOGRAPHY_FACTOR = 3.0  # variance of a homography fit relative to the affine model ...
+ROTATION_FACTOR = 4.0  # ... and of its local direction
 # Corner residuals beyond cornerSubPix's own noise mean the floor is no plane (a wavy mat, a
 # fold) or the lens model is off: an error that is the same for neighbouring points, so it
 # does not average down over the corners and reaches the crosshair about as large.
@@ -42,7 +44,7 @@ HOMOGRAPHY_FACTOR = 2.0  # variance of a homography fit relative to the affine m
 # (about 0.8 of the height on the paper's mount) and hardly sideways; the heading turns with
 # the local slope.  Factors measured on the real preset's wavy mat (docs/localizer.md).
 CORNER_NOISE_PX = 0.25
-SURFACE_FORWARD, SURFACE_SIDEWAYS, SURFACE_TURN = 1.6, 0.5, 1.2
+SURFACE_FORWARD, SURFACE_SIDEWAYS, SURFACE_TURN = 2.0, 0.3, 0.6
 
 
 def homography_uncertainty(
@@ -84,7 +86,7 @@ def homography_uncertainty(
     cov = HOMOGRAPHY_FACTOR * leverage * noise
     # rotation of an affine fit x = A l + b: (dA10 - dA01) / 2, var(A_ij) = sigma^2 (S^-1)_jj
     scalar = 0.5 * float(np.trace(noise))
-    sigma_rot = float(np.sqrt(HOMOGRAPHY_FACTOR * scalar * (S_inv[0, 0] + S_inv[1, 1]) / 4.0))
+    sigma_rot = float(np.sqrt(ROTATION_FACTOR * scalar * (S_inv[0, 0] + S_inv[1, 1]) / 4.0))
     excess_px2 = max(0.0, homography.residual_px**2 - CORNER_NOISE_PX**2)
     if excess_px2 > 0:  # not a plane: shared by neighbouring points, added whole
         excess2 = excess_px2 * 0.5 * float(np.trace(J_inv @ J_inv.T))  # squares^2

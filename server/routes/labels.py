@@ -474,7 +474,10 @@ def remove_label(
             status.HTTP_409_CONFLICT,
             detail=f"label {label.id} is version {label.version}, not {expected}: reload",
         )
-    return public(session, delete_label(session, label=label))
+    try:
+        return public(session, delete_label(session, label=label))
+    except VersionConflict as exc:
+        return conflict(session, exc)
 
 
 @router.get("/runs/{run_id}/labels", response_model=LabelsPublic)

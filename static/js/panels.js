@@ -77,11 +77,18 @@ export function renderTiles(store, run) {
   $("v-x").textContent = hasRow ? fmt(store.x[i] * 1000, 1) : "—";
   $("v-y").textContent = hasRow ? fmt(store.y[i] * 1000, 1) : "—";
   $("v-theta").textContent = hasRow ? fmt(store.theta[i], 2) : "—";
+  // the pose's one-sigma errors under each value ("mm ± 0.04")
+  const sigma = (value, digits, unit) => (hasRow && Number.isFinite(value) ? `${unit} ± ${fmt(value, digits)}` : unit);
+  $("v-sigma-x").textContent = sigma(store.sigmaX[i], 3, "mm");
+  $("v-sigma-y").textContent = sigma(store.sigmaY[i], 3, "mm");
+  $("v-sigma-theta").textContent = sigma(store.sigmaTheta[i], 3, "deg");
   const pill = $("v-status");
   const status = hasRow ? store.statusName(i) : "";
   pill.textContent = status || "—";
   pill.dataset.status = status;
-  $("v-anchored").textContent = hasRow ? (store.anchored[i] ? "anchored" : "not anchored yet") : "—";
+  const reason = hasRow ? store.reasonName(i) : "";
+  const anchoring = hasRow ? (store.anchored[i] ? "anchored" : "not anchored yet") : "—";
+  $("v-anchored").textContent = reason ? `${anchoring} · ${reason.replace("_", " ")}` : anchoring;
   const live = run && run.live;
   $("v-fps").textContent = live ? fmt(live.frames_per_s, 1) : "—";
   $("v-frame").textContent = hasRow ? `frame ${store.frame[i]}` : "frame —";

@@ -9,6 +9,9 @@ export const STATUS_COLORS = {
   unreadable: "#64748b",
 };
 const STATUS_CODE = Object.fromEntries(STATUSES.map((s, i) => [s, i]));
+// Why a pose is less than a normal measurement (the pose's ``reason``; "" for none).
+export const REASONS = ["", "ambiguous", "inconsistent", "no_floor", "no_lattice", "no_laser", "marker_only"];
+const REASON_CODE = Object.fromEntries(REASONS.map((r, i) => [r, i]));
 
 export const GAP_S = 1.0; // no pose for longer than this: the line breaks
 export const JUMP_M = 0.3; // a step longer than this ...
@@ -35,6 +38,10 @@ export class PoseStore {
     this.theta = grow(Float64Array, old && this.theta);
     this.status = grow(Uint8Array, old && this.status);
     this.anchored = grow(Uint8Array, old && this.anchored);
+    this.sigmaX = grow(Float64Array, old && this.sigmaX); // one-sigma errors, mm / deg (NaN: none)
+    this.sigmaY = grow(Float64Array, old && this.sigmaY);
+    this.sigmaTheta = grow(Float64Array, old && this.sigmaTheta);
+    this.reason = grow(Uint8Array, old && this.reason);
     this.capacity = capacity;
   }
 
@@ -66,7 +73,13 @@ export class PoseStore {
     this.theta[i] = p.theta_deg ?? NaN;
     this.status[i] = STATUS_CODE[p.status] ?? 3;
     this.anchored[i] = p.anchored === false ? 0 : 1;
+    this.sigmaX[i] = p.sigma_x_mm ?? NaN;
+    this.sigmaY[i] = p.sigma_y_mm ?? NaN;
+    this.sigmaTheta[i] = p.sigma_theta_deg ?? NaN;
+    this.reason[i] = REASON_CODE[p.reason ?? ""] ?? 0;
   }
+
+  reasonName(i) { return REASONS[this.reason[i]] || ""; }
 
   /** Add or replace poses (objects with the CSV fields); appending in frame order is O(1) each. */
   upsert(poses) {

@@ -50,6 +50,9 @@ def test_live_run_shows_changing_poses_and_a_growing_trajectory(live_server, pag
     )
     page.wait_for_function(f"window.gg.floorPlot.drawnPoints > {first_points} + 5", timeout=10_000)
     assert page.text_content("#v-status") == "measured"
+    # every pose says how sure it is
+    assert page.text_content("#v-sigma-x") == "mm ± 0.050"
+    assert page.text_content("#v-sigma-theta") == "deg ± 0.010"
     assert page.get_attribute("#conn", "data-state") == "open"
     assert page.get_attribute("#run-status", "data-status") == "running"
     # the latest camera frame is shown and refreshed

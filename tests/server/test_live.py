@@ -18,6 +18,8 @@ from server.live import LiveHub
 from server.messages import EventMessage, PoseMessage
 from server.testing import FakeLocalizer, ServerThread, fake_app
 
+pytestmark = pytest.mark.usefixtures("database")  # SQLite and PostgreSQL: tests/server/conftest.py
+
 POSE_FIELDS = CSV_COLUMNS  # the CSV fields every streamed pose carries
 
 
@@ -44,13 +46,18 @@ def start(client, source, rig_floor) -> int:
 
 
 def apply_reanchor(pose: dict, correction: SE2) -> dict:
+    """What a client does with a pose it kept when a reanchor message comes (docs/server.md)."""
     x_m, y_m = correction.apply([[pose["x_m"], pose["y_m"]]])[0]
+    quarter_turned = round(correction.angle_deg / 90.0) % 2 == 1  # the axes' sigmas swap
+    sigmas = ("sigma_y_mm", "sigma_x_mm") if quarter_turned else ("sigma_x_mm", "sigma_y_mm")
     return {
         **pose,
         "x_m": x_m,
         "y_m": y_m,
         "theta_deg": wrap_deg(pose["theta_deg"] + correction.angle_deg),
         "anchored": True,
+        "sigma_x_mm": pose[sigmas[0]],
+        "sigma_y_mm": pose[sigmas[1]],
     }
 
 
