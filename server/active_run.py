@@ -2,7 +2,8 @@
 
 Data flow: source -> (live sources: reader thread -> ``LatestFrame`` mailbox that
 keeps only the newest frame and counts the ones it replaced) -> worker thread
-(``localizer.process``, off the event loop; OpenCV releases the GIL) -> recorder
+(``localizer.localize``: by default in the run's own localizer process,
+server/localizer_process.py; never on the event loop) -> recorder
 (database, batched), broadcaster (typed live messages to WebSocket clients and listeners
 such as the viser scene), frame keeper (JPEGs on disk), live view (latest frame + result
 for ``live.jpg``).
@@ -19,7 +20,6 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Protocol
 
 import cv2
 import numpy as np
@@ -32,6 +32,7 @@ from groundgazer.rig import Rig
 from groundgazer.sources import FrameSource, SourceFrame
 from server.keeper import FrameKeeper
 from server.live import Broadcaster
+from server.localizer_process import FrameLocalizer, LocalizerDied, LocalizerLike
 from server.messages import EventMessage, PoseMessage, ReanchorMessage
 from server.models import LiveStats, RunStatus, utc_now
 from server.recorder import Recorder
@@ -39,12 +40,9 @@ from server.recorder import Recorder
 log = logging.getLogger(__name__)
 
 MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
+MAX_LOCALIZER_DEATHS = 3  # a run whose localizer process dies this often fails
 
-
-class LocalizerLike(Protocol):
-    """What the run needs of ``groundgazer.localize.Localizer``."""
-
-    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult: ...
+__all__ = ["ActiveRun", "LatestFrame", "LocalizerLike", "finish_fields"]
 
 
 OverlayDrawer = Callable[[np.ndarray, FrameResult, Rig], np.ndarray]  # draw_overlay's signature
@@ -112,8 +110,7 @@ class ActiveRun:
         *,
         run_id: int,
         source: FrameSource,
-        localizer: LocalizerLike,
-        make_localizer: Callable[[], LocalizerLike],
+        localizer: FrameLocalizer,
         rig: Rig,
         floor: FloorMap,
         recorder: Recorder,
@@ -124,7 +121,7 @@ class ActiveRun:
         self.run_id = run_id
         self.source = source
         self.localizer = localizer
-        self.make_localizer = make_localizer
+        self.localizer_deaths = 0
         self.rig = rig
         self.floor = floor
         self.recorder = recorder
@@ -172,6 +169,13 @@ class ActiveRun:
             self._reader.join(0 if self._worker.is_alive() else timeout)
         return not self._worker.is_alive()
 
+    def close_localizer(self) -> None:
+        """End the localizer (its process, if it has one); safe to call twice, from any thread."""
+        try:
+            self.localizer.close()
+        except Exception:
+            log.exception("run %d: closing the localizer failed", self.run_id)
+
     @property
     def alive(self) -> bool:
         return self._worker.is_alive()
@@ -218,6 +222,7 @@ class ActiveRun:
                 self.source.close()
             except Exception:
                 log.exception("run %d: closing the source failed", self.run_id)
+            self.close_localizer()
             self._update_counts()
             self.on_end(self, status, error)
 
@@ -230,14 +235,20 @@ class ActiveRun:
     def _process(self, frame: SourceFrame) -> None:
         counters = self.counters
         if frame.restart:  # the drive started over: tracking from the previous frame would mislead
-            self.localizer = self.make_localizer()
+            self.localizer.reset()
         frame = self._sized(frame)
         started = time.perf_counter()
         result: FrameResult | None
         try:
-            result = self.localizer.process(frame.image, t=frame.t, frame=frame.index)
+            result = self.localizer.localize(frame)
             pose = result.pose
             counters.errors = 0
+        except LocalizerDied as exc:
+            if self._stop.is_set():
+                return  # closed by a stop or shutdown: the frame was never localized
+            self._localizer_died(exc, frame.index)
+            result = None
+            pose = Pose(frame.index, frame.t, None, None, None, PoseStatus.LOST, anchored=False)
         except Exception as exc:
             counters.errors += 1
             log.exception("run %d: localizer failed on frame %d", self.run_id, frame.index)
@@ -280,6 +291,25 @@ class ActiveRun:
                 self._latest_seq += 1
         self.broadcaster.publish(PoseMessage(self.run_id, pose))
         self._update_counts()
+
+    def _localizer_died(self, exc: LocalizerDied, frame: int) -> None:
+        """The localizer's process ended: an event, then a new process (tracking starts afresh),
+        or, the ``MAX_LOCALIZER_DEATHS``-th time, the run fails with the reason."""
+        self.localizer_deaths += 1
+        log.error("run %d: frame %d: %s", self.run_id, frame, exc)
+        if self.localizer_deaths >= MAX_LOCALIZER_DEATHS:
+            self._event(
+                "localizer_died",
+                f"frame {frame}: {exc}; {self.localizer_deaths} times in this run: the run ends",
+                frame,
+            )
+            raise exc
+        self._event(
+            "localizer_died",
+            f"frame {frame}: {exc}; a new localizer process starts (tracking starts afresh)",
+            frame,
+        )
+        self.localizer.reset()
 
     def _sized(self, frame: SourceFrame) -> SourceFrame:
         """``frame``, or it as unreadable when its image is not the rig's camera size (the

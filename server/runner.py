@@ -41,9 +41,15 @@ from groundgazer.poses import write_poses_csv
 from groundgazer.rig import Rig, load_rig, save_rig
 from groundgazer.sources import FrameSource, PushSource, SourceFrame, open_source
 from server import crud
-from server.active_run import ActiveRun, LocalizerLike, finish_fields
+from server.active_run import ActiveRun, finish_fields
 from server.keeper import FrameKeeper
 from server.live import Broadcaster, Listener, LiveHub
+from server.localizer_process import (
+    FrameLocalizer,
+    LocalizerLike,
+    LocalizerProcess,
+    frame_localizer,
+)
 from server.messages import RunMessage
 from server.models import RUN_NAME_MAX, LiveStats, Run, RunCreate, RunStatus
 from server.recorder import Recorder
@@ -52,7 +58,9 @@ from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
-LocalizerFactory = Callable[[Rig, FloorMap], LocalizerLike]
+# (rig, floor) -> the run's localizer: a LocalizerProcess (the default), or any LocalizerLike,
+# which then runs in the run's worker thread (the tests' fakes)
+LocalizerFactory = Callable[[Rig, FloorMap], LocalizerLike | FrameLocalizer]
 SourceFactory = Callable[..., FrameSource]
 
 SPECIAL_SOURCES = ("sim", "camera:", "push")
@@ -65,8 +73,23 @@ def is_path_spec(spec: str) -> bool:
     return _SCHEME.match(spec) is None
 
 
-def default_localizer_factory(rig: Rig, floor: FloorMap) -> LocalizerLike:
-    return Localizer(rig, floor)
+def process_localizer_factory(
+    make: Callable[[Rig, FloorMap], LocalizerLike] = Localizer,
+) -> LocalizerFactory:
+    """A factory whose runs each get ``make(rig, floor)`` in a localizer process of their own
+    (``make`` picklable: a class or a module-level function)."""
+
+    def factory(rig: Rig, floor: FloorMap) -> FrameLocalizer:
+        return LocalizerProcess(make, rig, floor)
+
+    return factory
+
+
+def default_localizer_factory(rig: Rig, floor: FloorMap) -> FrameLocalizer:
+    """The real localizer in the run's own process.  A rig without a top-down calibration is
+    refused here (RigError, the request's 400), before a process is started for it."""
+    rig.require_topdown()
+    return LocalizerProcess(Localizer, rig, floor)
 
 
 def _tupled(overrides: dict) -> dict:
@@ -130,6 +153,7 @@ class RunManager:
         for run in runs:
             if not run.join(timeout_s):
                 log.warning("run %d did not stop within %.0f s", run.run_id, timeout_s)
+            run.close_localizer()  # (a worker that did not stop leaves no process behind)
         self.recorder.stop()
 
     # --- listeners ------------------------------------------------------------------------------
@@ -172,7 +196,7 @@ class RunManager:
         source = self._open_source(spec)
         try:
             rig, floor, rig_file, floor_file = self._resolve_rig_and_floor(request, source)
-            localizer = self.localizer_factory(rig, floor)
+            localizer = self._make_localizer(rig, floor)
         except BaseException:
             source.close()
             raise
@@ -202,6 +226,7 @@ class RunManager:
                 run = updated
         except BaseException:
             source.close()
+            localizer.close()
             raise
         keeper = FrameKeeper(
             run_id=run_id,
@@ -213,7 +238,6 @@ class RunManager:
             run_id=run_id,
             source=source,
             localizer=localizer,
-            make_localizer=lambda: self.localizer_factory(rig, floor),
             rig=rig,
             floor=floor,
             recorder=self.recorder,
@@ -231,6 +255,13 @@ class RunManager:
         active.start()
         log.info("run %d started: %s", run_id, source.description or spec)
         return run
+
+    def _make_localizer(self, rig: Rig, floor: FloorMap) -> FrameLocalizer:
+        """The factory's localizer as a FrameLocalizer (started now: a process gets ready while
+        the run is stored and its source starts)."""
+        return frame_localizer(
+            self.localizer_factory(rig, floor), lambda: self.localizer_factory(rig, floor)
+        )
 
     def _open_source(self, spec: str) -> FrameSource:
         settings = self.settings
@@ -349,6 +380,7 @@ class RunManager:
             active.request_stop()
             if not active.join(timeout_s):
                 log.warning("run %d: worker still busy after %.0f s", run_id, timeout_s)
+                active.close_localizer()
         self.recorder.flush()
         with Session(self.engine) as session:
             return crud.get_run(session, run_id=run_id)

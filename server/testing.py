@@ -89,6 +89,45 @@ class FakeLocalizer:
         return FrameResult(pose=pose, anchor_correction=correction)
 
 
+class PidFileLocalizer(FakeLocalizer):
+    """A FakeLocalizer that writes the id of the process it was built in to ``pid_dir/<pid>``
+    (so a test sees where a run's localizer runs) and whose poses carry the image's mean
+    brightness in ``sigma_theta_deg`` (so a test sees the frame's pixels arrived).
+    Picklable with ``functools.partial``: it can be the ``make`` of a LocalizerProcess."""
+
+    def __init__(self, rig: Rig | None = None, floor: FloorMap | None = None, *, pid_dir, **kw):
+        super().__init__(rig, floor, **kw)
+        import os
+        from pathlib import Path
+
+        (Path(pid_dir) / str(os.getpid())).write_text(str(os.getpid()))
+
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult:
+        result = super().process(image, t=t, frame=frame)
+        if image is None or not result.pose.has_pose:
+            return result
+        from dataclasses import replace
+
+        return replace(result, pose=replace(result.pose, sigma_theta_deg=float(image.mean())))
+
+
+class DiesOnFrame(FakeLocalizer):
+    """A FakeLocalizer whose process kills itself with SIGKILL on frame ``die_at`` (every
+    process built: a run with it loses its localizer every time it reaches that frame)."""
+
+    def __init__(self, rig: Rig | None = None, floor: FloorMap | None = None, *, die_at: int):
+        super().__init__(rig, floor)
+        self.die_at = die_at
+
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult:
+        if frame >= self.die_at:
+            import os
+            import signal
+
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().process(image, t=t, frame=frame)
+
+
 def fake_image(index: int, *, width: int = 64, height: int = 48) -> np.ndarray:
     rng = np.random.default_rng(index)
     return rng.integers(0, 255, size=(height, width, 3), dtype=np.uint8)

@@ -1,0 +1,361 @@
+"""A run's localizer behind one object, in the server's process or in a child process of its own.
+
+``FrameLocalizer`` is what a run's worker talks to: ``localize(frame: SourceFrame) ->
+FrameResult``, ``reset()`` (fresh tracking: a looping drive started over; after a death, a
+new process), ``close()`` and ``pid``.  Two kinds:
+
+- ``InProcessLocalizer`` wraps any ``LocalizerLike`` (``process(image, t=, frame=)``), as the
+  tests' fake localizers are; it runs in the worker's thread.
+- ``LocalizerProcess`` owns a child process (multiprocessing's "spawn" context: the server
+  has threads, and a forked copy of them would hold locks no one releases) that builds the
+  localizer with ``make(rig, floor)`` and localizes the frames it is sent, so runs use the
+  machine's cores and never share one interpreter lock.
+
+How a frame crosses (one frame in flight at a time, the worker waits for its result):
+
+- a decoded image (today's sources decode before the run sees the frame) is copied into one
+  of a small ring of ``multiprocessing.shared_memory`` buffers of the camera's size, and only
+  the buffer's number and the shape go through the pipe: one ~7 MB memcpy, no pickling;
+- a frame that has only its encoded bytes (``image`` None, ``encoded`` set) is sent as the
+  bytes and decoded in the child, where a later decode-what-is-read step belongs;
+- an unreadable frame is sent as nothing.
+
+The ``FrameResult`` comes back pickled, without ``measurement.marker_mask`` (the marker
+sheets' window maps, ~335 kB a frame, which only ``groundgazer check`` draws): ~12 kB.
+
+A child that dies (kill -9, a segfault, the OOM killer) is noticed within ``POLL_S``: the
+call raises ``LocalizerDied`` with the exit code or signal; ``reset()`` then starts a new
+one.  A child whose parent dies reads the end of its pipe and exits, so a killed server
+leaves no localizer behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from multiprocessing.connection import Connection
+from multiprocessing.shared_memory import SharedMemory
+from typing import Any, Protocol
+
+import numpy as np
+
+from groundgazer.floor import FloorMap
+from groundgazer.localize.result import FrameResult
+from groundgazer.rig import Rig
+from groundgazer.sources import SourceFrame, decode_image
+
+log = logging.getLogger(__name__)
+
+POLL_S = 0.1  # how often a waiting worker checks that its child is alive
+START_TIMEOUT_S = 120.0  # spawn + imports + building the localizer, on a very loaded machine
+RING_SIZE = 2  # shared-memory frame buffers per run
+
+
+class LocalizerLike(Protocol):
+    """What a run needs of ``groundgazer.localize.Localizer``."""
+
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult: ...
+
+
+class FrameLocalizer(Protocol):
+    """A run's localizer as its worker sees it (see the module docstring)."""
+
+    @property
+    def pid(self) -> int | None: ...
+
+    def localize(self, frame: SourceFrame) -> FrameResult: ...
+
+    def reset(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class LocalizerDied(RuntimeError):
+    """The localizer's process ended while the run needed it (killed, crashed, out of memory)."""
+
+
+class InProcessLocalizer:
+    """A ``LocalizerLike`` in the caller's thread; ``reset()`` builds a new one with ``make``."""
+
+    def __init__(self, localizer: LocalizerLike, make: Callable[[], LocalizerLike]):
+        self.localizer = localizer
+        self.make = make
+
+    @property
+    def pid(self) -> int | None:
+        return os.getpid()
+
+    def localize(self, frame: SourceFrame) -> FrameResult:
+        return self.localizer.process(frame.image, t=frame.t, frame=frame.index)
+
+    def reset(self) -> None:
+        self.localizer = self.make()
+
+    def close(self) -> None:
+        pass
+
+
+def frame_localizer(
+    made: LocalizerLike | FrameLocalizer, make: Callable[[], LocalizerLike | FrameLocalizer]
+) -> FrameLocalizer:
+    """What a ``localizer_factory`` made, as a ``FrameLocalizer`` (plain localizers wrapped)."""
+    if isinstance(made, LocalizerProcess | InProcessLocalizer):
+        return made
+    return InProcessLocalizer(made, make)  # type: ignore[arg-type]
+
+
+class LocalizerProcess:
+    """``make(rig, floor)``'s localizer in a child process; see the module docstring.
+
+    ``make`` must be picklable (a class or a module-level function: the child imports it).
+    The process starts here and gets ready in the background (imports, building the
+    localizer: 1-3 s); the first ``localize`` waits for it.  Not for concurrent ``localize``
+    calls; ``close()`` may be called from any thread.
+    """
+
+    def __init__(
+        self,
+        make: Callable[[Rig, FloorMap], LocalizerLike],
+        rig: Rig,
+        floor: FloorMap,
+        *,
+        ring_size: int = RING_SIZE,
+    ):
+        self.make, self.rig, self.floor = make, rig, floor
+        self.frame_shape = (rig.camera.height, rig.camera.width, 3)
+        size = int(np.prod(self.frame_shape))
+        self._ring = [SharedMemory(create=True, size=size) for _ in range(ring_size)]
+        self._next_slot = 0
+        self._lock = threading.Lock()  # sending and closing
+        self._closed = False
+        self._context = multiprocessing.get_context("spawn")
+        self._process: Any = None
+        self._conn: Connection | None = None
+        self._ready = False
+        self.started = 0  # processes started (1 + restarts)
+        self._start()
+
+    # --- process ---------------------------------------------------------------------------------
+
+    def _start(self) -> None:
+        parent_end, child_end = self._context.Pipe(duplex=True)
+        process = self._context.Process(
+            target=_child_main,
+            args=(child_end, self.make, self.rig, self.floor, [s.name for s in self._ring]),
+            name="gg-localizer",
+            daemon=True,  # ended by multiprocessing when the server exits normally
+        )
+        process.start()
+        child_end.close()  # only the child holds it now: its death is our end of file
+        self._process, self._conn, self._ready = process, parent_end, False
+        self.started += 1
+        log.info("localizer process %d started", process.pid)
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid if self._process is not None else None
+
+    @property
+    def alive(self) -> bool:
+        return self._process is not None and self._process.is_alive()
+
+    def reset(self) -> None:
+        """Fresh tracking: the child builds a new localizer; a dead child is replaced."""
+        with self._lock:
+            if self._closed:
+                return
+            if self.alive:
+                assert self._conn is not None
+                with contextlib.suppress(OSError, ValueError):
+                    self._conn.send(("reset",))
+                    return
+            self._end_process()
+            self._start()
+
+    def close(self) -> None:
+        """End the child (its pipe closed, then SIGTERM, then SIGKILL) and free the buffers."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._end_process()
+            for shm in self._ring:
+                with contextlib.suppress(BufferError, OSError):
+                    shm.close()
+                with contextlib.suppress(FileNotFoundError):
+                    shm.unlink()
+
+    def _end_process(self) -> None:
+        process, conn = self._process, self._conn
+        if conn is not None:
+            with contextlib.suppress(OSError):
+                conn.close()  # an idle child reads end of file and exits by itself
+        if process is None:
+            return
+        process.join(1.0)
+        if process.is_alive():
+            process.terminate()
+            process.join(2.0)
+        if process.is_alive():
+            process.kill()
+            process.join(2.0)
+        with contextlib.suppress(ValueError):
+            process.close()
+        self._process = None
+
+    # --- frames ----------------------------------------------------------------------------------
+
+    def localize(self, frame: SourceFrame) -> FrameResult:
+        """The localizer's result for ``frame``; LocalizerDied if the child ended meanwhile,
+        the localizer's own exception if it raised one."""
+        if not self._ready:
+            self._expect("ready")
+        with self._lock:
+            if self._closed or self._conn is None:
+                raise LocalizerDied("the localizer process was closed")
+            message = self._frame_message(frame)
+            try:
+                self._conn.send(message)
+            except (OSError, ValueError) as exc:
+                raise self._died() from exc
+        kind, payload = self._expect("result", "error")
+        if kind == "error":
+            raise payload
+        return payload
+
+    def _frame_message(self, frame: SourceFrame) -> tuple:
+        image = frame.image
+        if image is None:
+            if frame.encoded is not None:
+                return ("frame", frame.index, frame.t, "encoded", frame.encoded)
+            return ("frame", frame.index, frame.t, "none", None)
+        if image.shape == self.frame_shape and image.dtype == np.uint8:
+            slot = self._next_slot
+            self._next_slot = (slot + 1) % len(self._ring)
+            view = np.ndarray(self.frame_shape, dtype=np.uint8, buffer=self._ring[slot].buf)
+            view[...] = image
+            del view  # no view may outlive the buffer (close() would refuse to free it)
+            return ("frame", frame.index, frame.t, "shm", slot)
+        return ("frame", frame.index, frame.t, "array", image)  # (another size: pickled)
+
+    def _expect(self, *kinds: str) -> tuple[str, Any]:
+        """The child's next message, of one of ``kinds``; LocalizerDied if it ends first."""
+        deadline = time.monotonic() + START_TIMEOUT_S if not self._ready else None
+        while True:
+            conn = self._conn
+            if conn is None:
+                raise LocalizerDied("the localizer process was closed")
+            try:
+                if conn.poll(POLL_S):
+                    kind, payload = conn.recv()
+                    break
+            except (EOFError, OSError, ValueError) as exc:
+                raise self._died() from exc
+            if not self.alive:
+                raise self._died()
+            if deadline is not None and time.monotonic() > deadline:
+                raise LocalizerDied(
+                    f"the localizer process {self.pid} was not ready after {START_TIMEOUT_S:.0f} s"
+                )
+        if kind == "ready":
+            self._ready = True
+            if "ready" not in kinds:
+                return self._expect(*kinds)
+        elif kind == "failed":
+            raise LocalizerDied(f"the localizer could not start: {payload}")
+        if kind not in kinds:
+            raise LocalizerDied(f"the localizer process sent {kind!r}, expected {kinds}")
+        return kind, payload
+
+    def _died(self) -> LocalizerDied:
+        pid, process = self.pid, self._process
+        if self._closed:
+            return LocalizerDied("the localizer process was closed")
+        code = None
+        if process is not None:
+            process.join(1.0)
+            code = process.exitcode
+        return LocalizerDied(f"the localizer process {pid} {describe_exit(code)}")
+
+
+def describe_exit(code: int | None) -> str:
+    """'was killed by SIGKILL', 'exited with code 3', ... for a ``Process.exitcode``."""
+    if code is None:
+        return "stopped answering"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        hint = " (kill -9 or the out-of-memory killer)" if -code == signal.SIGKILL else ""
+        return f"was killed by {name}{hint}"
+    return f"exited with code {code}"
+
+
+# --- the child ------------------------------------------------------------------------------------
+
+
+def _child_main(
+    conn: Connection,
+    make: Callable[[Rig, FloorMap], LocalizerLike],
+    rig: Rig,
+    floor: FloorMap,
+    ring_names: list[str],
+) -> None:
+    """The localizer process: build, say ready, then answer frames until the pipe ends."""
+    # Ctrl+C in a terminal reaches the whole process group: the server ends its children itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        ring = [SharedMemory(name=name) for name in ring_names]
+        localizer = make(rig, floor)
+    except Exception as exc:
+        conn.send(("failed", f"{type(exc).__name__}: {exc}"))
+        return
+    shape = (rig.camera.height, rig.camera.width, 3)
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            break  # the server closed the pipe, or died
+        if message[0] == "reset":
+            localizer = make(rig, floor)
+            continue
+        _, index, t, kind, payload = message
+        try:
+            image: np.ndarray | None
+            if kind == "shm":
+                image = np.ndarray(shape, dtype=np.uint8, buffer=ring[payload].buf)
+            elif kind == "encoded":
+                image = decode_image(payload)
+            else:
+                image = payload
+            result = localizer.process(image, t=t, frame=index)
+            del image
+            reply: tuple[str, Any] = ("result", _lean(result))
+        except Exception as exc:
+            reply = ("error", exc)
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            break
+        except Exception as exc:  # an exception or result that does not pickle
+            conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+    for shm in ring:
+        with contextlib.suppress(BufferError, OSError):
+            shm.close()
+
+
+def _lean(result: FrameResult) -> FrameResult:
+    """``result`` without what no server-side consumer reads and costs most to send."""
+    measurement = result.measurement
+    if measurement is None or getattr(measurement, "marker_mask", None) is None:
+        return result
+    return replace(result, measurement=replace(measurement, marker_mask=None))
