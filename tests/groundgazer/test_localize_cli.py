@@ -186,3 +186,92 @@ def test_localize_command_reads_a_video(clip: Path, tmp_path: Path) -> None:
     poses = read_poses_csv(out)
     assert len(poses) == 3 and all(p.has_pose for p in poses)
     assert poses[1].t == pytest.approx(0.2)  # the video's own 5 frames/s
+
+
+def localize_args(clip: Path, *sources: Path | str, out: Path, extra: tuple[str, ...] = ()):
+    return [
+        "localize",
+        *map(str, sources),
+        "--rig",
+        str(clip / "rig.yaml"),
+        "--floor",
+        str(clip / "floor.yaml"),
+        "-o",
+        str(out),
+        "--no-progress",
+        *extra,
+    ]
+
+
+def test_reading_ahead_in_a_thread_writes_the_same_csv_as_reading_in_line(
+    clip: Path, tmp_path: Path
+) -> None:
+    in_line, ahead = tmp_path / "in_line.csv", tmp_path / "ahead.csv"
+    assert main(localize_args(clip, clip / "frames", out=in_line, extra=("--read-ahead", "0"))) == 0
+    assert main(localize_args(clip, clip / "frames", out=ahead, extra=("--read-ahead", "2"))) == 0
+    assert ahead.read_bytes() == in_line.read_bytes()
+
+
+def test_several_drives_are_localized_in_parallel_into_one_csv_each(
+    clip: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    import shutil
+
+    short = tmp_path / "short"  # a second drive: the clip's first three frames
+    short.mkdir()
+    for k in range(3):
+        shutil.copy(clip / "frames" / f"{k:06d}.png", short)
+    alone = {}
+    for name, source in (("frames", clip / "frames"), ("short", short)):
+        alone[name] = tmp_path / f"alone-{name}.csv"
+        assert main(localize_args(clip, source, out=alone[name])) == 0
+    capsys.readouterr()
+    out_dir = tmp_path / "poses"
+    code = main(localize_args(clip, clip / "frames", short, out=out_dir, extra=("--jobs", "2")))
+    printed = capsys.readouterr().out
+    assert code == 0
+    assert sorted(p.name for p in out_dir.iterdir()) == ["frames.csv", "short.csv"]
+    for name, path in alone.items():
+        assert (out_dir / f"{name}.csv").read_bytes() == path.read_bytes(), name
+    assert printed.count("wrote ") == 2 and "(3 frames" not in printed  # summaries per drive
+    assert len(read_poses_csv(out_dir / "short.csv")) == 3
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("output-is-a-file", "with several sources -o is a folder"),
+        ("output-names-a-csv", "not a pose file"),
+        ("same-names", "would both write frames.csv"),
+        ("one-missing", "no such folder or video file"),
+        ("jobs-zero", "--jobs: expected at least 1"),
+    ],
+)
+def test_several_sources_bad_combinations_give_one_line_and_write_nothing(
+    clip: Path, tmp_path: Path, capsys: pytest.CaptureFixture, case: str, message: str
+) -> None:
+    sources: list[Path | str] = [clip / "frames", tmp_path / "other"]
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "000000.png").write_bytes((clip / "frames" / "000000.png").read_bytes())
+    out, extra = tmp_path / "out", ()
+    if case == "output-is-a-file":
+        out.write_text("keep me")
+    elif case == "output-names-a-csv":
+        out = tmp_path / "poses.csv"
+    elif case == "same-names":
+        (tmp_path / "b" / "frames").mkdir(parents=True)
+        shutil_copy = (clip / "frames" / "000000.png").read_bytes()
+        (tmp_path / "b" / "frames" / "000000.png").write_bytes(shutil_copy)
+        sources[1] = tmp_path / "b" / "frames"
+    elif case == "one-missing":
+        sources[1] = tmp_path / "missing"
+    elif case == "jobs-zero":
+        extra = ("--jobs", "0")
+    code = main(localize_args(clip, *sources, out=out, extra=extra))
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and message in err, err
+    if case == "output-is-a-file":
+        assert out.read_text() == "keep me"
+    else:
+        assert not out.exists()
