@@ -6,10 +6,16 @@ new process), ``close()`` and ``pid``.  Two kinds:
 
 - ``InProcessLocalizer`` wraps any ``LocalizerLike`` (``process(image, t=, frame=)``), as the
   tests' fake localizers are; it runs in the worker's thread.
-- ``LocalizerProcess`` owns a child process (multiprocessing's "spawn" context: the server
-  has threads, and a forked copy of them would hold locks no one releases) that builds the
-  localizer with ``make(rig, floor)`` and localizes the frames it is sent, so runs use the
-  machine's cores and never share one interpreter lock.
+- ``LocalizerProcess`` owns a child process that localizes the frames it is sent, so runs
+  use the machine's cores and never share one interpreter lock.  The localizer is built in
+  the server, as before (a bad rig is still the request's error), and sent pickled (3 MB,
+  milliseconds); the child keeps those bytes, so ``reset()`` is a fresh copy, not a rebuild.
+  Children come from multiprocessing's "forkserver": a plain fork of the server would copy
+  its threads' locks with no one to release them, and a "spawn" child imports OpenCV, numpy
+  and the localizer afresh (0.65 s of CPU, 3.5 s at a load average of 13) before its first
+  pose.  The fork server is one single-threaded process that imported those once
+  (``warm_up()``, called when the server starts); each run's process is a fork of it, ready
+  in tens of milliseconds.
 
 How a frame crosses (one frame in flight at a time, the worker waits for its result):
 
@@ -35,6 +41,7 @@ import contextlib
 import logging
 import multiprocessing
 import os
+import pickle
 import signal
 import threading
 import time
@@ -46,7 +53,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from groundgazer.floor import FloorMap
 from groundgazer.localize.result import FrameResult
 from groundgazer.rig import Rig
 from groundgazer.sources import SourceFrame, decode_image
@@ -56,6 +62,18 @@ log = logging.getLogger(__name__)
 POLL_S = 0.1  # how often a waiting worker checks that its child is alive
 START_TIMEOUT_S = 120.0  # spawn + imports + building the localizer, on a very loaded machine
 RING_SIZE = 2  # shared-memory frame buffers per run
+# What the fork server imports once, so that no run's process pays for it
+PRELOAD = ["groundgazer.localize", "groundgazer.sources", "server.localizer_process"]
+_CONTEXT = multiprocessing.get_context("forkserver")
+
+
+def warm_up() -> None:
+    """Start the fork server now (it imports ``PRELOAD`` in the background), so the first
+    run's localizer process does not wait for it."""
+    from multiprocessing import forkserver
+
+    _CONTEXT.set_forkserver_preload(PRELOAD)
+    forkserver.ensure_running()
 
 
 class LocalizerLike(Protocol):
@@ -112,30 +130,22 @@ def frame_localizer(
 
 
 class LocalizerProcess:
-    """``make(rig, floor)``'s localizer in a child process; see the module docstring.
-
-    ``make`` must be picklable (a class or a module-level function: the child imports it).
-    The process starts here and gets ready in the background (imports, building the
-    localizer: 1-3 s); the first ``localize`` waits for it.  Not for concurrent ``localize``
-    calls; ``close()`` may be called from any thread.
+    """``localizer`` (built, picklable, for frames of ``rig``'s camera) in a child process;
+    see the module docstring.  The process starts here and gets ready in the background; the
+    first ``localize`` waits for it.  Not for concurrent ``localize`` calls; ``close()`` may
+    be called from any thread.
     """
 
-    def __init__(
-        self,
-        make: Callable[[Rig, FloorMap], LocalizerLike],
-        rig: Rig,
-        floor: FloorMap,
-        *,
-        ring_size: int = RING_SIZE,
-    ):
-        self.make, self.rig, self.floor = make, rig, floor
+    def __init__(self, localizer: LocalizerLike, rig: Rig, *, ring_size: int = RING_SIZE):
+        self._blueprint = pickle.dumps(localizer, protocol=pickle.HIGHEST_PROTOCOL)
         self.frame_shape = (rig.camera.height, rig.camera.width, 3)
         size = int(np.prod(self.frame_shape))
         self._ring = [SharedMemory(create=True, size=size) for _ in range(ring_size)]
         self._next_slot = 0
         self._lock = threading.Lock()  # sending and closing
         self._closed = False
-        self._context = multiprocessing.get_context("spawn")
+        _CONTEXT.set_forkserver_preload(PRELOAD)  # (no-op once the fork server runs)
+        self._context = _CONTEXT
         self._process: Any = None
         self._conn: Connection | None = None
         self._ready = False
@@ -148,7 +158,7 @@ class LocalizerProcess:
         parent_end, child_end = self._context.Pipe(duplex=True)
         process = self._context.Process(
             target=_child_main,
-            args=(child_end, self.make, self.rig, self.floor, [s.name for s in self._ring]),
+            args=(child_end, self._blueprint, self.frame_shape, [s.name for s in self._ring]),
             name="gg-localizer",
             daemon=True,  # ended by multiprocessing when the server exits normally
         )
@@ -303,22 +313,17 @@ def describe_exit(code: int | None) -> str:
 
 
 def _child_main(
-    conn: Connection,
-    make: Callable[[Rig, FloorMap], LocalizerLike],
-    rig: Rig,
-    floor: FloorMap,
-    ring_names: list[str],
+    conn: Connection, blueprint: bytes, shape: tuple[int, int, int], ring_names: list[str]
 ) -> None:
-    """The localizer process: build, say ready, then answer frames until the pipe ends."""
+    """The localizer process: unpickle, say ready, then answer frames until the pipe ends."""
     # Ctrl+C in a terminal reaches the whole process group: the server ends its children itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         ring = [SharedMemory(name=name) for name in ring_names]
-        localizer = make(rig, floor)
+        localizer = pickle.loads(blueprint)
     except Exception as exc:
         conn.send(("failed", f"{type(exc).__name__}: {exc}"))
         return
-    shape = (rig.camera.height, rig.camera.width, 3)
     conn.send(("ready", os.getpid()))
     while True:
         try:
@@ -326,7 +331,7 @@ def _child_main(
         except (EOFError, OSError):
             break  # the server closed the pipe, or died
         if message[0] == "reset":
-            localizer = make(rig, floor)
+            localizer = pickle.loads(blueprint)  # as built: no tracking carried over
             continue
         _, index, t, kind, payload = message
         try:

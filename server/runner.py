@@ -49,6 +49,7 @@ from server.localizer_process import (
     LocalizerLike,
     LocalizerProcess,
     frame_localizer,
+    warm_up,
 )
 from server.messages import RunMessage
 from server.models import RUN_NAME_MAX, LiveStats, Run, RunCreate, RunStatus
@@ -77,19 +78,18 @@ def process_localizer_factory(
     make: Callable[[Rig, FloorMap], LocalizerLike] = Localizer,
 ) -> LocalizerFactory:
     """A factory whose runs each get ``make(rig, floor)`` in a localizer process of their own
-    (``make`` picklable: a class or a module-level function)."""
+    (what ``make`` builds must pickle)."""
 
     def factory(rig: Rig, floor: FloorMap) -> FrameLocalizer:
-        return LocalizerProcess(make, rig, floor)
+        return LocalizerProcess(make(rig, floor), rig)
 
     return factory
 
 
 def default_localizer_factory(rig: Rig, floor: FloorMap) -> FrameLocalizer:
-    """The real localizer in the run's own process.  A rig without a top-down calibration is
-    refused here (RigError, the request's 400), before a process is started for it."""
-    rig.require_topdown()
-    return LocalizerProcess(Localizer, rig, floor)
+    """The real localizer in the run's own process.  It is built here, so a rig without a
+    top-down calibration is refused (RigError, the request's 400) before a process starts."""
+    return LocalizerProcess(Localizer(rig, floor), rig)
 
 
 def _tupled(overrides: dict) -> dict:
@@ -143,6 +143,8 @@ class RunManager:
 
     def start(self) -> None:
         self.recorder.start()
+        if self.localizer_factory is default_localizer_factory:
+            warm_up()  # the fork server imports the localizer while nothing waits for it
 
     def shutdown(self, *, timeout_s: float = 10.0) -> None:
         """Stop every active run (status 'stopped'), write everything, stop the recorder."""

@@ -90,19 +90,19 @@ class FakeLocalizer:
 
 
 class PidFileLocalizer(FakeLocalizer):
-    """A FakeLocalizer that writes the id of the process it was built in to ``pid_dir/<pid>``
-    (so a test sees where a run's localizer runs) and whose poses carry the image's mean
-    brightness in ``sigma_theta_deg`` (so a test sees the frame's pixels arrived).
-    Picklable with ``functools.partial``: it can be the ``make`` of a LocalizerProcess."""
+    """A FakeLocalizer that writes the id of the process it localizes in to ``pid_dir/<pid>``
+    (so a test sees where a run's frames are localized) and whose poses carry the image's
+    mean brightness in ``sigma_theta_deg`` (so a test sees the frame's pixels arrived)."""
 
     def __init__(self, rig: Rig | None = None, floor: FloorMap | None = None, *, pid_dir, **kw):
         super().__init__(rig, floor, **kw)
+        self.pid_dir = pid_dir
+
+    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult:
         import os
         from pathlib import Path
 
-        (Path(pid_dir) / str(os.getpid())).write_text(str(os.getpid()))
-
-    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult:
+        (Path(self.pid_dir) / str(os.getpid())).write_text(str(os.getpid()))
         result = super().process(image, t=t, frame=frame)
         if image is None or not result.pose.has_pose:
             return result

@@ -19,7 +19,6 @@ import cv2
 import pytest
 from fastapi.testclient import TestClient
 
-from groundgazer.floor import default_floor
 from groundgazer.sources import SourceFrame
 from server.localizer_process import LocalizerDied, LocalizerProcess
 from server.runner import process_localizer_factory
@@ -107,9 +106,7 @@ def test_frames_with_only_their_encoded_bytes_are_decoded_in_the_child(tmp_path:
     image = fake_image(7)
     ok, png = cv2.imencode(".png", image)
     assert ok
-    localizer = LocalizerProcess(
-        functools.partial(PidFileLocalizer, pid_dir=pid_dir), small_rig(), default_floor()
-    )
+    localizer = LocalizerProcess(PidFileLocalizer(pid_dir=pid_dir), small_rig())
     try:
         from_bytes = localizer.localize(SourceFrame(7, 0.7, None, encoded=png.tobytes()))
         from_pixels = localizer.localize(SourceFrame(8, 0.8, image))
@@ -227,7 +224,7 @@ def test_two_busy_runs_both_progress_and_the_server_answers(tmp_path: Path, rig_
 
 
 def test_a_closed_localizer_process_refuses_frames_with_the_reason():
-    localizer = LocalizerProcess(FakeLocalizer, small_rig(), default_floor())
+    localizer = LocalizerProcess(FakeLocalizer(), small_rig())
     pid = localizer.pid
     localizer.close()
     assert pid is not None and process_gone(pid)
