@@ -53,6 +53,12 @@ def cpu_s(pid: int) -> float:
 
 
 def children(pid: int) -> list[int]:
+    """The descendants of ``pid`` (localizer processes are children of the fork server)."""
+    direct = _direct_children(pid)
+    return direct + [grandchild for child in direct for grandchild in children(child)]
+
+
+def _direct_children(pid: int) -> list[int]:
     found = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
