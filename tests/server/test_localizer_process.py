@@ -12,10 +12,14 @@ from __future__ import annotations
 import functools
 import os
 import signal
+import subprocess
+import sys
+import textwrap
 import time
 from pathlib import Path
 
 import cv2
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 
@@ -29,6 +33,7 @@ from server.testing import (
     fake_app,
     fake_image,
     fake_pose,
+    free_port,
     small_rig,
     wait_for_status,
     wait_until,
@@ -230,3 +235,63 @@ def test_a_closed_localizer_process_refuses_frames_with_the_reason():
     assert pid is not None and process_gone(pid)
     with pytest.raises(LocalizerDied, match="closed"):
         localizer.localize(SourceFrame(0, 0.0, fake_image(0)))
+
+
+SERVER_SCRIPT = textwrap.dedent(
+    """
+    import sys, uvicorn
+    from server.runner import process_localizer_factory
+    from server.testing import FakeLocalizer, fake_app
+    app = fake_app(sys.argv[1], localizer_factory=process_localizer_factory(FakeLocalizer))
+    uvicorn.run(app, host="127.0.0.1", port=int(sys.argv[2]), log_level="warning")
+    """
+)
+
+
+def descendants(pid: int) -> list[int]:
+    """Processes whose parent is ``pid``, and theirs (from /proc)."""
+    direct = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        if parent == pid:
+            direct.append(int(entry.name))
+    return direct + [grandchild for child in direct for grandchild in descendants(child)]
+
+
+def test_a_server_killed_with_sigkill_leaves_no_localizer_process(tmp_path: Path, rig_floor):
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    server = subprocess.Popen(
+        [sys.executable, "-c", SERVER_SCRIPT, str(tmp_path / "data"), str(port)]
+    )
+    try:
+        wait_until(lambda: _answers(f"{url}/health"), timeout_s=60, what="the server")
+        rig, floor = rig_floor
+        run_id = httpx.post(
+            f"{url}/api/runs", json={"source": "fakelive:0:20", "rig": rig, "floor": floor}
+        ).json()["id"]
+        wait_until(
+            lambda: httpx.get(f"{url}/api/runs/{run_id}").json()["poses"] >= 3,
+            timeout_s=60,
+            what="poses",
+        )
+        left = descendants(server.pid)
+        assert left  # the fork server, the localizer process (and multiprocessing's tracker)
+        server.send_signal(signal.SIGKILL)
+        server.wait(10)
+    finally:
+        if server.poll() is None:
+            server.kill()
+    wait_until(lambda: all(process_gone(pid) for pid in left), timeout_s=20, what="no process left")
+
+
+def _answers(url: str) -> bool:
+    try:
+        return httpx.get(url, timeout=1).status_code == 200
+    except httpx.TransportError:
+        return False
