@@ -227,13 +227,20 @@ def _run_several(args: argparse.Namespace, rig: Rig, floor: FloorMap) -> int:
             ): drive
             for drive in drives
         }
-        for future in as_completed(futures):
+        done = as_completed(futures)
+        say = print
+        if not args.no_progress:
+            from tqdm import tqdm
+
+            done = tqdm(done, total=len(futures), desc="localize", unit="drive")
+            say = tqdm.write  # (lines above the bar)
+        for future in done:
             drive = futures[future]
             try:
-                print(future.result(), flush=True)
+                say(future.result())
             except GroundGazerError as exc:
                 failed += 1
-                print(f"groundgazer localize: error: {drive.source}: {exc}", flush=True)
+                say(f"groundgazer localize: error: {drive.source}: {exc}")
     if failed:
         print(f"groundgazer localize: {failed} of {len(drives)} sources failed")
         return 2
