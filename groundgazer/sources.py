@@ -49,6 +49,8 @@ class SourceFrame:
     frames, the simulator's frame cache), so a consumer can store them without re-encoding.
     ``restart``: the scene jumped before this frame (a looping drive started over), so motion
     from earlier frames does not continue into it; a tracker should start afresh.
+    ``arrived``: ``time.monotonic()`` when the frame reached us (the push request came in, the
+    camera read returned, the source yielded it); the live latency is measured from it.
     """
 
     index: int
@@ -57,6 +59,7 @@ class SourceFrame:
     error: str | None = None
     encoded: bytes | None = field(default=None, repr=False)
     restart: bool = False
+    arrived: float = field(default_factory=time.monotonic, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         # frame / fps is 10.319999999999999 in binary: keep the microsecond every file writes
@@ -619,11 +622,17 @@ class PushSource(FrameSource):
         self._closed = False
 
     def push(
-        self, data: bytes, *, t: float | None = None, image: np.ndarray | None = None
+        self,
+        data: bytes,
+        *,
+        t: float | None = None,
+        image: np.ndarray | None = None,
+        arrived: float | None = None,
     ) -> SourceFrame:
         """Queue one encoded frame; returns the frame as queued (image None if it did not decode).
 
-        ``image``: the already decoded ``data`` (saves decoding it again)."""
+        ``image``: the already decoded ``data`` (saves decoding it again).  ``arrived``: the
+        ``time.monotonic()`` at which the frame's request came in (default: now)."""
         if image is None:
             try:
                 image = decode_image(data, max_pixels=self.max_pixels)
@@ -640,6 +649,7 @@ class PushSource(FrameSource):
                 image,
                 None if image is not None else "pushed data is not a decodable image",
                 data if image is not None else None,
+                arrived=arrived if arrived is not None else time.monotonic(),
             )
             while True:
                 try:

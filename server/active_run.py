@@ -31,6 +31,7 @@ from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
 from groundgazer.sources import FrameSource, SourceFrame
 from server.keeper import FrameKeeper
+from server.latency import LatencyWindow
 from server.live import Broadcaster
 from server.messages import EventMessage, PoseMessage, ReanchorMessage
 from server.models import LiveStats, RunStatus, utc_now
@@ -96,7 +97,8 @@ class RunCounters:
     poses: int = 0
     unreadable: int = 0
     errors: int = 0
-    latencies_ms: deque = field(default_factory=lambda: deque(maxlen=100))
+    latencies_ms: deque = field(default_factory=lambda: deque(maxlen=100))  # localizer time
+    arrival_to_broadcast: LatencyWindow = field(default_factory=LatencyWindow)  # server.latency
     finished_at: deque = field(
         default_factory=lambda: deque(maxlen=100)
     )  # time.monotonic() per frame
@@ -279,6 +281,7 @@ class ActiveRun:
                 self._latest = (frame.image, result)
                 self._latest_seq += 1
         self.broadcaster.publish(PoseMessage(self.run_id, pose))
+        counters.arrival_to_broadcast.add((time.monotonic() - frame.arrived) * 1000)
         self._update_counts()
 
     def _sized(self, frame: SourceFrame) -> SourceFrame:
@@ -341,7 +344,8 @@ class ActiveRun:
         }
 
     def stats(self, *, ws_clients: int = 0, window_s: float = 30.0, frames: int = 20) -> LiveStats:
-        """Frames/s over the last ``frames`` frames finished within ``window_s``; latency over the last 30."""
+        """Frames/s over the last ``frames`` frames finished within ``window_s``; localizer latency
+        over the last 30; arrival-to-broadcast percentiles over the last ``WINDOW_FRAMES``."""
         c = self.counters
         now = time.monotonic()
         recent = [t for t in list(c.finished_at)[-frames:] if now - t <= window_s]
@@ -351,10 +355,14 @@ class ActiveRun:
             else 0.0
         )
         latencies = np.array(list(c.latencies_ms)[-30:], dtype=np.float64)
+        path = c.arrival_to_broadcast.percentiles()
         return LiveStats(
             frames_per_s=round(fps, 3),
             latency_ms=round(float(latencies.mean()), 3) if latencies.size else 0.0,
             latency_p95_ms=round(float(np.percentile(latencies, 95)), 3) if latencies.size else 0.0,
+            arrival_to_broadcast_p50_ms=path.p50_ms if path else None,
+            arrival_to_broadcast_p95_ms=path.p95_ms if path else None,
+            arrival_to_broadcast_p99_ms=path.p99_ms if path else None,
             dropped=self.dropped,
             last_frame=c.last_frame,
             last_status=c.last_status,

@@ -89,8 +89,13 @@ class LiveStats(SQLModel):
     """Measured over the last few seconds of an active run."""
 
     frames_per_s: float  # frames the localizer finished per second
-    latency_ms: float  # mean localizer time per frame
+    latency_ms: float  # mean localizer time per frame (``process`` alone), over the last 30 frames
     latency_p95_ms: float
+    # A frame's arrival (push request in, or the source produced it) to its pose's broadcast,
+    # over the last 300 frames (server.latency); None before the first frame.
+    arrival_to_broadcast_p50_ms: float | None = None
+    arrival_to_broadcast_p95_ms: float | None = None
+    arrival_to_broadcast_p99_ms: float | None = None
     dropped: int
     last_frame: int | None
     last_status: str | None

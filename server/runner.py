@@ -415,14 +415,21 @@ class RunManager:
         return active.source
 
     def push_frame(
-        self, run_id: int, data: bytes, *, t: float | None = None, image: np.ndarray | None = None
+        self,
+        run_id: int,
+        data: bytes,
+        *,
+        t: float | None = None,
+        image: np.ndarray | None = None,
+        arrived: float | None = None,
     ) -> SourceFrame:
-        """Hand an encoded frame to a running ``push`` run; raises InputError if the run takes none."""
+        """Hand an encoded frame to a running ``push`` run; raises InputError if the run takes none.
+        ``arrived``: ``time.monotonic()`` when its request came in (the live latency's start)."""
         active = self.active(run_id)
         self.push_source(run_id)
         assert active is not None and isinstance(active.source, PushSource)
         try:
-            return active.source.push(data, t=t, image=image)
+            return active.source.push(data, t=t, image=image, arrived=arrived)
         except SourceError as exc:
             raise InputError(f"run {run_id}: {exc}") from exc
 

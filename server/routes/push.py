@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect, status
@@ -116,13 +117,16 @@ async def push_frame(
     t: FrameTime = None,
 ) -> dict:
     """Queue one frame for the run's localizer: ``{"frame": index, "dropped": frames dropped so far}``."""
+    arrived = time.monotonic()  # the live latency (LiveStats.arrival_to_broadcast_*) starts here
     source = manager.push_source(run_id)
     data = await _body_image(request, settings.max_upload_bytes)
     try:
         image = await asyncio.to_thread(decode_pushed, data, source)
     except FrameRefused as exc:
         raise HTTPException(exc.status_code, detail=exc.detail) from None
-    frame = await asyncio.to_thread(manager.push_frame, run_id, data, t=t, image=image)
+    frame = await asyncio.to_thread(
+        manager.push_frame, run_id, data, t=t, image=image, arrived=arrived
+    )
     active = manager.active(run_id)
     return {"frame": frame.index, "dropped": active.dropped if active is not None else 0}
 
@@ -150,6 +154,7 @@ async def push_stream(
     try:
         while True:
             message = await websocket.receive()
+            arrived = time.monotonic()
             if message["type"] == "websocket.disconnect":
                 return
             data = message.get("bytes")
@@ -165,7 +170,9 @@ async def push_stream(
                 await _send_error(websocket, exc.detail)
                 continue
             try:
-                await asyncio.to_thread(manager.push_frame, run_id, data, image=image)
+                await asyncio.to_thread(
+                    manager.push_frame, run_id, data, image=image, arrived=arrived
+                )
             except Exception as exc:  # the run ended: tell the robot and stop
                 await _send_error(websocket, str(exc))
                 await websocket.close(

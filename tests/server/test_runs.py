@@ -187,6 +187,36 @@ def test_stop_keeps_every_pose_and_delete_removes_files(tmp_path, rig_floor):
         assert client.get("/api/runs").json()["count"] == 0
 
 
+def test_push_run_stats_carry_the_arrival_to_broadcast_percentiles(tmp_path, rig_floor):
+    # Every pushed frame's time from its request to its pose's broadcast includes the fake
+    # localizer's 50 ms of work, so all three percentiles are at least that, in order.
+    import cv2
+
+    from server.testing import fake_image
+
+    with make_client(tmp_path, delay_s=0.05) as client:
+        run = start(client, "push", rig_floor)
+        url = f"/api/runs/{run['id']}"
+        before = client.get(f"{url}/stats").json()
+        assert before["arrival_to_broadcast_p50_ms"] is None  # no frame yet: nothing to show
+        for k in range(4):
+            data = cv2.imencode(".jpg", fake_image(k))[1].tobytes()
+            response = client.post(f"/api/push/{run['id']}/frames", content=data, params={"t": k})
+            assert response.status_code == 202
+            time.sleep(0.12)  # more than the localizer's time: the frames do not queue
+        done = wait_until(
+            lambda: client.get(url).json(),
+            lambda r: r["frames"] + r["dropped"] == 4,
+            what="every pushed frame localized or dropped",
+        )
+        live = done["live"]
+        percentiles = [live[f"arrival_to_broadcast_p{q}_ms"] for q in (50, 95, 99)]
+        assert 50 <= percentiles[0] <= percentiles[1] <= percentiles[2]
+        assert live["latency_ms"] >= 50  # the localizer's own time keeps its meaning
+        assert client.get(f"{url}/stats").json()["arrival_to_broadcast_p99_ms"] >= 50
+        client.post(f"{url}/stop")
+
+
 def test_live_run_reports_stats_and_counts_drops(tmp_path, rig_floor):
     # A 20 frames/s localizer behind a burst of 200 frames at 200 frames/s: most are dropped.
     # Once the burst is through, the run is still active but its counters stand still, so the
