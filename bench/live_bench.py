@@ -180,6 +180,7 @@ class RobotResult:
     run_id: int
     pushed: int = 0  # frames the server took (202)
     refused: int = 0  # push requests that failed (non-202 or a transport error)
+    skipped: int = 0  # frames not sent: IN_FLIGHT requests were still open (a robot's backlog)
     late_ms_max: float = 0.0  # how far the pusher fell behind its schedule
     latencies_ms: list[float] = field(default_factory=list)  # after the warm-up
     unanswered: int = 0
@@ -239,9 +240,10 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
         lock = threading.Lock()
         pushes = int(round(seconds * fps))
         order = drive_order(len(jpegs), pushes)
-        with httpx.Client(base_url=url, timeout=30) as client:
+        slots = threading.BoundedSemaphore(IN_FLIGHT)
+        with httpx.Client(base_url=url, timeout=10) as client:
 
-            def push(k: int, path: str) -> None:
+            def push(path: str) -> None:
                 started = time.monotonic()
                 try:
                     response = client.post(
@@ -254,6 +256,8 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
                     with lock:
                         result.refused += 1
                     return
+                finally:
+                    slots.release()
                 with lock:
                     if response.status_code == 202:
                         result.pushed += 1
@@ -267,7 +271,10 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
                     due = start_at + k / fps
                     time.sleep(max(0.0, due - time.monotonic()))
                     result.late_ms_max = max(result.late_ms_max, (time.monotonic() - due) * 1000)
-                    pool.submit(push, k, jpegs[order[k]])
+                    if not slots.acquire(blocking=False):  # the server is that far behind
+                        result.skipped += 1
+                        continue
+                    pool.submit(push, jpegs[order[k]])
         last_push = time.monotonic()
         # the poses of the last frames: wait until all have come or the grace time is over
         while time.monotonic() - last_push < grace_s and not sent_at.keys() <= pose_at.keys():
@@ -296,6 +303,7 @@ class StepResult:
     load_during: tuple[float, float, float]
     pushed: int
     refused: int
+    skipped: int
     unanswered: int
     unanswered_warmup: int
     server_dropped: int
@@ -392,6 +400,7 @@ def run_step(
         load_during=load_during,
         pushed=sum(r["pushed"] for r in collected),
         refused=sum(r["refused"] for r in collected),
+        skipped=sum(r["skipped"] for r in collected),
         unanswered=sum(r["unanswered"] for r in collected),
         unanswered_warmup=sum(r["unanswered_warmup"] for r in collected),
         server_dropped=sum(dropped),
@@ -419,7 +428,7 @@ def _per_run(values: list[float | None]) -> str:
 
 def markdown_table(steps: list[StepResult]) -> str:
     lines = [
-        "| robots x frames/s | pushed | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
+        "| robots x frames/s | pushed (not sent) | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
         "| server dropped | server arrival→broadcast p50 / p99 per run (ms) | load before → during "
         "| cores |",
         "|---|---|---|---|---|---|---|---|",
@@ -428,7 +437,7 @@ def markdown_table(steps: list[StepResult]) -> str:
         latency = " / ".join(_ms(v) for v in (s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms))
         server = " / ".join((_per_run(s.server_p50_ms), _per_run(s.server_p99_ms)))
         lines.append(
-            f"| {s.robots} x {s.fps:g} | {s.pushed} | {latency} "
+            f"| {s.robots} x {s.fps:g} | {s.pushed} ({s.skipped}) | {latency} "
             f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} | {server} "
             f"| {s.load_before[0]:.2f} → {s.load_during[0]:.2f} | {s.cores} |"
         )
@@ -485,9 +494,9 @@ def _bench(steps: list[tuple[int, float]], args: argparse.Namespace) -> int:
     timer = threading.Timer(args.deadline_s, lambda: os.kill(os.getpid(), signal.SIGINT))
     timer.daemon = True
     timer.start()  # past the deadline: KeyboardInterrupt, and the with-blocks clean up
+    results: list[StepResult] = []
     try:
         frames = cached_frames(frames=args.frames, seed=args.seed, cache_root=args.cache_dir)
-        results: list[StepResult] = []
         with (
             tempfile.TemporaryDirectory(prefix="gg-live-bench-") as tmp,
             ServerProcess(Path(tmp), database_url=args.database_url) as server,
@@ -498,9 +507,10 @@ def _bench(steps: list[tuple[int, float]], args: argparse.Namespace) -> int:
                     _say(f"a robot failed: {error}")
     finally:
         timer.cancel()
-    print(markdown_table(results))
-    if args.json is not None:
-        args.json.write_text(json.dumps([asdict(s) for s in results], indent=2) + "\n")
+        if results:  # what was measured, also when a later step failed
+            print(markdown_table(results))
+            if args.json is not None:
+                args.json.write_text(json.dumps([asdict(s) for s in results], indent=2) + "\n")
     return 1 if any(s.errors for s in results) else 0
 
 
