@@ -16,7 +16,9 @@ from the start of its push request to its pose message on a WebSocket client.
    hold back the camera's schedule).  All robots start together and push for ``--seconds``.
    Latency = pose message received - push request started (one machine, one monotonic clock).
    Unanswered = frames pushed (202) whose pose never came (within ``--grace-s`` after the last
-   push); server dropped = the run's ``dropped`` count.  The first ``--warmup-s`` of every
+   push); server dropped = the run's ``dropped`` count; not sent = frames a robot skipped
+   because its 4 requests were all still open (the server is not taking frames at that rate);
+   push request = the request alone, to its 202 (the server's decode and queueing).  The first ``--warmup-s`` of every
    robot (the localizer's first search) is left out of the percentiles, not of the counts.
    The server's own view (``live.arrival_to_broadcast_p50/p99_ms``, last 300 frames) is
    read from ``GET /api/runs/ID/stats`` before each run is stopped.
@@ -183,6 +185,7 @@ class RobotResult:
     skipped: int = 0  # frames not sent: IN_FLIGHT requests were still open (a robot's backlog)
     late_ms_max: float = 0.0  # how far the pusher fell behind its schedule
     latencies_ms: list[float] = field(default_factory=list)  # after the warm-up
+    request_ms: list[float] = field(default_factory=list)  # push request to its 202, likewise
     unanswered: int = 0
     unanswered_warmup: int = 0
     error: str | None = None
@@ -258,10 +261,13 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
                     return
                 finally:
                     slots.release()
+                answered = time.monotonic()
                 with lock:
                     if response.status_code == 202:
                         result.pushed += 1
                         sent_at[int(response.json()["frame"])] = started
+                        if started - start_at >= warmup_s:
+                            result.request_ms.append((answered - started) * 1000)
                     else:
                         result.refused += 1
 
@@ -311,6 +317,8 @@ class StepResult:
     p95_ms: float | None
     p99_ms: float | None
     max_ms: float | None
+    request_p50_ms: float | None  # the push request alone (to its 202)
+    request_p99_ms: float | None
     server_p50_ms: list[float | None]  # per run, the server's arrival -> broadcast
     server_p99_ms: list[float | None]
     late_ms_max: float
@@ -387,9 +395,10 @@ def run_step(
                     client.post(f"/api/runs/{run_id}/stop")
         dropped = [api(client, "GET", f"/api/runs/{run_id}")["dropped"] for run_id in run_ids]
     latencies = np.array([ms for r in collected for ms in r["latencies_ms"]], dtype=np.float64)
+    requests = np.array([ms for r in collected for ms in r["request_ms"]], dtype=np.float64)
 
-    def pct(q: float) -> float | None:
-        return float(np.percentile(latencies, q)) if latencies.size else None
+    def pct(q: float, values: np.ndarray = latencies) -> float | None:
+        return float(np.percentile(values, q)) if values.size else None
 
     return StepResult(
         robots=robots,
@@ -408,6 +417,8 @@ def run_step(
         p95_ms=pct(95),
         p99_ms=pct(99),
         max_ms=float(latencies.max()) if latencies.size else None,
+        request_p50_ms=pct(50, requests),
+        request_p99_ms=pct(99, requests),
         server_p50_ms=[s.get("arrival_to_broadcast_p50_ms") for s in stats],
         server_p99_ms=[s.get("arrival_to_broadcast_p99_ms") for s in stats],
         late_ms_max=max(r["late_ms_max"] for r in collected),
@@ -429,16 +440,17 @@ def _per_run(values: list[float | None]) -> str:
 def markdown_table(steps: list[StepResult]) -> str:
     lines = [
         "| robots x frames/s | pushed (not sent) | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
-        "| server dropped | server arrival→broadcast p50 / p99 per run (ms) | load before → during "
-        "| cores |",
-        "|---|---|---|---|---|---|---|---|",
+        "| server dropped | push request p50 / p99 (ms) "
+        "| server arrival→broadcast p50 / p99 per run (ms) | load before → during | cores |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in steps:
         latency = " / ".join(_ms(v) for v in (s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms))
         server = " / ".join((_per_run(s.server_p50_ms), _per_run(s.server_p99_ms)))
         lines.append(
             f"| {s.robots} x {s.fps:g} | {s.pushed} ({s.skipped}) | {latency} "
-            f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} | {server} "
+            f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} "
+            f"| {_ms(s.request_p50_ms)} / {_ms(s.request_p99_ms)} | {server} "
             f"| {s.load_before[0]:.2f} → {s.load_during[0]:.2f} | {s.cores} |"
         )
     return "\n".join(lines)
