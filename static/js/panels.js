@@ -94,6 +94,12 @@ export function renderTiles(store, run) {
   $("v-frame").textContent = hasRow ? `frame ${store.frame[i]}` : "frame —";
   $("v-latency").textContent = live ? fmt(live.latency_ms, 1) : "—";
   $("v-latency-p95").textContent = live ? `ms · p95 ${fmt(live.latency_p95_ms, 1)}` : "ms";
+  // a frame's arrival to its pose's broadcast (null before the first frame); whole ms fit the tile
+  const path = live && live.arrival_to_broadcast_p50_ms != null;
+  $("v-path").textContent = path ? fmt(live.arrival_to_broadcast_p50_ms, 1) : "—";
+  $("v-path-tail").textContent = path
+    ? `p95 ${fmt(live.arrival_to_broadcast_p95_ms, 0)} · p99 ${fmt(live.arrival_to_broadcast_p99_ms, 0)} ms`
+    : "ms";
   $("v-dropped").textContent = run ? String(live ? live.dropped : run.dropped ?? 0) : "—";
   $("v-unreadable").textContent = run ? `${run.unreadable ?? 0} unreadable` : "frames";
 }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import re
 
 import pytest
 from playwright.sync_api import TimeoutError as PlaywrightTimeout
@@ -64,6 +65,11 @@ def test_live_run_shows_changing_poses_and_a_growing_trajectory(live_server, pag
     )
     # live stats arrive from GET /api/runs/{id}
     page.wait_for_function("document.getElementById('v-fps').textContent !== '—'", timeout=10_000)
+    # the localizer's time and, beside it, each frame's arrival-to-pose percentiles
+    page.wait_for_function("document.getElementById('v-path').textContent !== '—'", timeout=10_000)
+    assert float(page.text_content("#v-path")) >= 0
+    assert re.fullmatch(r"p95 \d+ · p99 \d+ ms", page.text_content("#v-path-tail"))
+    assert re.fullmatch(r"ms · p95 \d+\.\d", page.text_content("#v-latency-p95"))
     # the time series and export links
     assert page.get_attribute("#export-csv", "href") == f"/api/runs/{run['id']}/poses.csv"
     assert page.get_attribute("#export-tum", "href") == f"/api/runs/{run['id']}/poses.tum"
