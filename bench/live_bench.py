@@ -162,9 +162,39 @@ class ServerProcess:
             process.kill()
             process.wait(5)
 
+    def cpu_s(self) -> float | None:
+        """CPU seconds (user + system) of the server and its direct child processes (a localizer
+        process per run, once runs have them); None where /proc is not there."""
+        if self._process is None:
+            return None
+        return process_tree_cpu_s(self._process.pid)
+
     def log_tail(self, lines: int = 5) -> str:
         text = self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
         return " | ".join(text.strip().splitlines()[-lines:]) or "(no output)"
+
+
+def _stat_fields(pid: str) -> list[str] | None:
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return text[text.rindex(")") + 2 :].split()  # the fields after "pid (comm)"
+
+
+def process_tree_cpu_s(pid: int) -> float | None:
+    """utime + stime of ``pid`` and of its direct children (Linux /proc), in seconds."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    own = _stat_fields(str(pid))
+    if own is None:
+        return None
+    total = int(own[11]) + int(own[12])  # utime, stime (fields 14, 15 of proc(5))
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and entry.name != str(pid):
+            fields = _stat_fields(entry.name)
+            if fields is not None and fields[1] == str(pid):  # ppid
+                total += int(fields[11]) + int(fields[12])
+    return total / ticks
 
 
 def api(client: httpx.Client, method: str, path: str, **kwargs) -> dict:
@@ -319,6 +349,8 @@ class StepResult:
     max_ms: float | None
     request_p50_ms: float | None  # the push request alone (to its 202)
     request_p99_ms: float | None
+    localized: int  # frames the runs localized (the server's ``frames``)
+    server_cpu_ms_per_frame: float | None  # server CPU (all threads) per localized frame
     server_p50_ms: list[float | None]  # per run, the server's arrival -> broadcast
     server_p99_ms: list[float | None]
     late_ms_max: float
@@ -364,6 +396,7 @@ def run_step(
             for run_id in run_ids
         ]
         load_before = os.getloadavg()
+        cpu_before = server.cpu_s()
         for process in processes:
             process.start()
         deadline = start_at + args.seconds + args.grace_s + 60
@@ -393,7 +426,15 @@ def run_step(
             for run_id in run_ids:
                 with suppress(httpx.HTTPError):
                     client.post(f"/api/runs/{run_id}/stop")
-        dropped = [api(client, "GET", f"/api/runs/{run_id}")["dropped"] for run_id in run_ids]
+        cpu_after = server.cpu_s()
+        runs = [api(client, "GET", f"/api/runs/{run_id}") for run_id in run_ids]
+    dropped = [run["dropped"] for run in runs]
+    localized = sum(run["frames"] for run in runs)
+    cpu_ms_per_frame = (
+        (cpu_after - cpu_before) * 1000 / localized
+        if cpu_before is not None and cpu_after is not None and localized
+        else None
+    )
     latencies = np.array([ms for r in collected for ms in r["latencies_ms"]], dtype=np.float64)
     requests = np.array([ms for r in collected for ms in r["request_ms"]], dtype=np.float64)
 
@@ -413,6 +454,8 @@ def run_step(
         unanswered=sum(r["unanswered"] for r in collected),
         unanswered_warmup=sum(r["unanswered_warmup"] for r in collected),
         server_dropped=sum(dropped),
+        localized=localized,
+        server_cpu_ms_per_frame=cpu_ms_per_frame,
         p50_ms=pct(50),
         p95_ms=pct(95),
         p99_ms=pct(99),
@@ -441,8 +484,9 @@ def markdown_table(steps: list[StepResult]) -> str:
     lines = [
         "| robots x frames/s | pushed (not sent) | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
         "| server dropped | push request p50 / p99 (ms) "
-        "| server arrival→broadcast p50 / p99 per run (ms) | load before → during | cores |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| server arrival→broadcast p50 / p99 per run (ms) | server CPU per localized frame (ms) "
+        "| load before → during | cores |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in steps:
         latency = " / ".join(_ms(v) for v in (s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms))
@@ -451,6 +495,7 @@ def markdown_table(steps: list[StepResult]) -> str:
             f"| {s.robots} x {s.fps:g} | {s.pushed} ({s.skipped}) | {latency} "
             f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} "
             f"| {_ms(s.request_p50_ms)} / {_ms(s.request_p99_ms)} | {server} "
+            f"| {_ms(s.server_cpu_ms_per_frame)} "
             f"| {s.load_before[0]:.2f} → {s.load_during[0]:.2f} | {s.cores} |"
         )
     return "\n".join(lines)
