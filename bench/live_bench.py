@@ -350,7 +350,7 @@ class StepResult:
     request_p50_ms: float | None  # the push request alone (to its 202)
     request_p99_ms: float | None
     localized: int  # frames the runs localized (the server's ``frames``)
-    server_cpu_ms_per_frame: float | None  # server CPU (all threads) per localized frame
+    server_cpu_s: float | None  # server CPU (all threads, children too) over the step
     server_p50_ms: list[float | None]  # per run, the server's arrival -> broadcast
     server_p99_ms: list[float | None]
     late_ms_max: float
@@ -430,11 +430,7 @@ def run_step(
         runs = [api(client, "GET", f"/api/runs/{run_id}") for run_id in run_ids]
     dropped = [run["dropped"] for run in runs]
     localized = sum(run["frames"] for run in runs)
-    cpu_ms_per_frame = (
-        (cpu_after - cpu_before) * 1000 / localized
-        if cpu_before is not None and cpu_after is not None and localized
-        else None
-    )
+    cpu_s = cpu_after - cpu_before if cpu_before is not None and cpu_after is not None else None
     latencies = np.array([ms for r in collected for ms in r["latencies_ms"]], dtype=np.float64)
     requests = np.array([ms for r in collected for ms in r["request_ms"]], dtype=np.float64)
 
@@ -455,7 +451,7 @@ def run_step(
         unanswered_warmup=sum(r["unanswered_warmup"] for r in collected),
         server_dropped=sum(dropped),
         localized=localized,
-        server_cpu_ms_per_frame=cpu_ms_per_frame,
+        server_cpu_s=cpu_s,
         p50_ms=pct(50),
         p95_ms=pct(95),
         p99_ms=pct(99),
@@ -476,6 +472,12 @@ def _ms(value: float | None) -> str:
     return "—" if value is None else f"{value:.0f}"
 
 
+def _cpu_per(step: StepResult, frames: int) -> str:
+    return _ms(
+        step.server_cpu_s * 1000 / frames if step.server_cpu_s is not None and frames else None
+    )
+
+
 def _per_run(values: list[float | None]) -> str:
     return ", ".join(_ms(v) for v in values)
 
@@ -484,7 +486,7 @@ def markdown_table(steps: list[StepResult]) -> str:
     lines = [
         "| robots x frames/s | pushed (not sent) | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
         "| server dropped | push request p50 / p99 (ms) "
-        "| server arrival→broadcast p50 / p99 per run (ms) | server CPU per localized frame (ms) "
+        "| server arrival→broadcast p50 / p99 per run (ms) | server CPU per pushed / per localized frame (ms) "
         "| load before → during | cores |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -495,7 +497,7 @@ def markdown_table(steps: list[StepResult]) -> str:
             f"| {s.robots} x {s.fps:g} | {s.pushed} ({s.skipped}) | {latency} "
             f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} "
             f"| {_ms(s.request_p50_ms)} / {_ms(s.request_p99_ms)} | {server} "
-            f"| {_ms(s.server_cpu_ms_per_frame)} "
+            f"| {_cpu_per(s, s.pushed)} / {_cpu_per(s, s.localized)} "
             f"| {s.load_before[0]:.2f} → {s.load_during[0]:.2f} | {s.cores} |"
         )
     return "\n".join(lines)

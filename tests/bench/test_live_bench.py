@@ -35,7 +35,7 @@ def test_one_robot_gets_a_pose_for_every_frame_the_server_did_not_drop(tmp_path)
     assert 0 < step["request_p50_ms"] <= step["request_p99_ms"]
     assert step["server_p50_ms"][0] is not None and step["server_p99_ms"][0] >= 0
     assert step["localized"] + step["server_dropped"] == 15
-    assert step["server_cpu_ms_per_frame"] > 0
+    assert step["server_cpu_s"] > 0
     assert step["cores"] >= 1 and len(step["load_before"]) == 3
     assert "| 1 x 5 | 15 (0) |" in done.stdout  # the markdown table's row
 
