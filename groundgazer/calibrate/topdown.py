@@ -47,6 +47,7 @@ from groundgazer.localize.crosshair import (
 )
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.markers import detect_markers
+from groundgazer.localize.masking import ink_pixels
 from groundgazer.localize.measure import RigRegions, measure_frame
 from groundgazer.rig import Crosshair, Rig, TopDown
 
@@ -97,11 +98,11 @@ def calibrate_topdown(
         square = _refine_given_corners(
             image, np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
         )
+        if not _inside(seed, _sort_around(square)):
+            raise CalibrationError("the crosshair centre is not inside the square's four corners")
     else:
-        square = find_crosshair_square(image, seed)
+        square = find_crosshair_square(image, seed, camera)
     square = _order_square(square, camera)
-    if not _inside(seed, square):
-        raise CalibrationError("the crosshair centre is not inside the square's four corners")
     H_normalized_lattice = _grow_lattice(image, camera, square)
     seed_lattice = apply_homography(
         np.linalg.inv(H_normalized_lattice), camera.undistort_normalized(seed[None])
@@ -256,55 +257,138 @@ def _ransac_line(
 
 
 # ---------------------------------------------------------------- the square
+SATURATED_DN = 250  # a pixel at or above this in any channel is clipped (glare): nothing to fit
+HIT_LATTICE = (
+    0.12  # a saddle within this many squares of a hypothesis' lattice point agrees with it
+)
+HYPOTHESIS_REACH = 4.5  # squares from the hypothesis' square within which agreeing saddles count
+NEAREST_SADDLES = 12  # hypotheses are squares of four of the saddles nearest the crosshair
+MIN_AGREEING = 8  # fewer agreeing saddles than this: no lattice is trusted
+
+
+@dataclass(frozen=True)
+class Saddles:
+    """Chessboard X-corner candidates: raw pixels ``(N,2)``, and where nothing can be found:
+    ``clipped_px`` / ``ink_px`` ``(M,2)``, quarter-scale sample points (raw pixels) that are
+    saturated by glare or lie on marker ink (for naming the cause of a failure)."""
+
+    px: np.ndarray
+    clipped_px: np.ndarray
+    ink_px: np.ndarray
+
+
 def find_crosshair_square(
-    image: np.ndarray, seed_px: np.ndarray, *, radius_px: int = 600
+    image: np.ndarray,
+    seed_px: np.ndarray,
+    camera: CameraModel,
+    *,
+    radius_px: int = 600,
 ) -> np.ndarray:
-    """The four raw-pixel corners of the chessboard square that contains ``seed_px`` (unordered)."""
+    """Four raw-pixel corners of one chessboard square near ``seed_px`` (unordered), the square
+    of the lattice hypothesis most saddles agree with.
+
+    Every convex quadrilateral of four of the saddles nearest ``seed_px`` is a hypothesis: a
+    homography from the unit square to it (in undistorted normalized coordinates) predicts
+    the whole lattice, and the saddles that land near its integer points agree.  Saddles on
+    glare and on marker ink are not candidates at all (``chessboard_saddles``).  A quad of
+    two squares or a sheared one (unit area, other lattice vectors) is followed by fewer
+    saddles or by as many; of those within 15 % of the best, the smallest perimeter is the
+    square (a shear's is longer).  The crosshair's own square need not be seen: glare or a
+    marker beside it costs only its corners.
+    """
     saddles = chessboard_saddles(image, seed_px, radius_px=radius_px)
-    if len(saddles) < 4:
-        raise CalibrationError("no chessboard corners found around the crosshair")
-    order = np.argsort(np.linalg.norm(saddles - seed_px, axis=1))
-    near = saddles[order[:10]]
-    best, best_area = None, np.inf
-    for quad in itertools.combinations(range(len(near)), 4):
-        pts = near[list(quad)]
-        ordered = _sort_around(pts)
-        if not _convex(ordered) or not _inside(seed_px, ordered):
+    normalized = camera.undistort_normalized(saddles.px) if len(saddles.px) else saddles.px
+    finite = np.isfinite(normalized).all(axis=1) if len(normalized) else np.zeros(0, bool)
+    px, normalized = saddles.px[finite], normalized[finite]
+    if len(px) < 4:
+        raise CalibrationError(_few_corners_reason(len(px), saddles))
+    # nearest on the floor, roughly: a fisheye crowds the far rows together in pixels
+    seed_normalized = camera.undistort_normalized(np.asarray(seed_px, dtype=np.float64)[None])[0]
+    order = np.argsort(np.linalg.norm(normalized - seed_normalized, axis=1))[:NEAREST_SADDLES]
+    unit = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float32)
+    hypotheses: list[tuple[int, float, np.ndarray]] = []
+    for quad in itertools.combinations(order, 4):
+        ring = np.array(quad)[_around(px[list(quad)])]
+        corners = px[ring]
+        if not _convex(corners):
             continue
-        sides = np.linalg.norm(ordered - np.roll(ordered, -1, axis=0), axis=1)
+        sides = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)
         if sides.min() < 8 or sides.max() > 3.0 * sides.min():
             continue
-        if not _uniform_inside(image, ordered):
+        quad_normalized = normalized[ring]
+        H = cv2.getPerspectiveTransform(unit, quad_normalized.astype(np.float32))
+        try:
+            lattice = apply_homography(np.linalg.inv(H), normalized)
+        except np.linalg.LinAlgError:
             continue
-        area = _area(ordered)
-        if area < best_area:
-            best, best_area = ordered, area
-    if best is None:
-        raise CalibrationError(
-            "could not find the square around the crosshair; give its corners with --corners"
+        nearest = np.round(lattice)
+        off = np.abs(lattice - nearest).max(axis=1)
+        near = np.abs(lattice - 0.5).max(axis=1) <= HYPOTHESIS_REACH
+        # distinct lattice points: a hypothesis of huge squares puts every saddle near (0, 0)
+        hits = len({tuple(ij) for ij in nearest[(off < HIT_LATTICE) & near]})
+        perimeter = float(
+            np.linalg.norm(quad_normalized - np.roll(quad_normalized, -1, axis=0), axis=1).sum()
         )
-    return _refine_given_corners(image, best)
+        hypotheses.append((hits, perimeter, corners))
+    best_hits = max((h for h, _, _ in hypotheses), default=0)
+    if best_hits < MIN_AGREEING:
+        raise CalibrationError(_few_corners_reason(best_hits, saddles))
+    close = [h for h in hypotheses if h[0] >= 0.85 * best_hits]
+    _, _, corners = min(close, key=lambda h: h[1])
+    return corners
 
 
-def chessboard_saddles(image: np.ndarray, centre_px: np.ndarray, *, radius_px: int) -> np.ndarray:
-    """Raw pixels of chessboard X-corners within ``radius_px`` of ``centre_px`` (Hessian saddles at 1/4 scale)."""
+def _few_corners_reason(found: int, saddles: Saddles) -> str:
+    clipped, ink = len(saddles.clipped_px), len(saddles.ink_px)
+    cause = []
+    if clipped:
+        cause.append(f"{clipped} of the nearby floor samples saturated by glare")
+    if ink:
+        cause.append(f"{ink} on marker ink")
+    why = f" ({'; '.join(cause)})" if cause else ""
+    return (
+        f"only {found} chessboard corners agree on a lattice near the crosshair{why}; "
+        "take the frame at another spot or give the square's corners with --corners"
+    )
+
+
+def chessboard_saddles(image: np.ndarray, centre_px: np.ndarray, *, radius_px: int) -> Saddles:
+    """Chessboard X-corners within ``radius_px`` of ``centre_px`` (Hessian saddles at 1/4
+    scale, refined at full scale), none on saturated glare or marker ink."""
     h, w = image.shape[:2]
     x0, y0 = max(0, int(centre_px[0]) - radius_px), max(0, int(centre_px[1]) - radius_px)
     x1, y1 = min(w, int(centre_px[0]) + radius_px), min(h, int(centre_px[1]) + radius_px)
-    red = np.ascontiguousarray(image[y0:y1, x0:x1, 2])
-    small = cv2.resize(red, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA).astype(np.float32)
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    small_bgr = cv2.resize(crop, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
+    small = small_bgr[..., 2].astype(np.float32)
+    # glare: any clipped pixel in a quarter-scale cell spoils a corner there (and a few cells on)
+    clipped_full = (crop.max(axis=2) >= SATURATED_DN).astype(np.uint8)
+    clipped_small = cv2.resize(
+        clipped_full, (small.shape[1], small.shape[0]), interpolation=cv2.INTER_AREA
+    )
+    clipped = clipped_small > 0
+    # marker ink: about 25 mm of floor is ~10 quarter-scale pixels at this camera's scale
+    ink = ink_pixels(small_bgr, local_max_px=11)
+    blocked = cv2.dilate(
+        (clipped | ink).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+    ).astype(bool)
     smooth = cv2.GaussianBlur(small, (0, 0), 2.0)
     dxx = cv2.Sobel(smooth, cv2.CV_32F, 2, 0, ksize=3)
     dyy = cv2.Sobel(smooth, cv2.CV_32F, 0, 2, ksize=3)
     dxy = cv2.Sobel(smooth, cv2.CV_32F, 1, 1, ksize=3)
     strength = -(dxx * dyy - dxy * dxy)
+    strength[blocked] = 0.0
     peak = cv2.dilate(strength, np.ones((7, 7), np.uint8))
-    ys, xs = np.nonzero((strength >= peak) & (strength > 0.15 * float(strength.max())))
-    if len(xs) == 0:
-        return np.zeros((0, 2))
-    small_px = np.column_stack([xs, ys]).astype(np.float64)
-    raw = small_px * 4.0 + 1.5 + np.array([x0, y0])
-    return _refine_given_corners(image, raw, drop_failed=True)
+    top = float(strength.max())
+
+    def raw(ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        return np.column_stack([xs, ys]).astype(np.float64) * 4.0 + 1.5 + np.array([x0, y0])
+
+    clipped_px, ink_px = raw(*np.nonzero(clipped)), raw(*np.nonzero(ink & ~clipped))
+    if top <= 0:
+        return Saddles(np.zeros((0, 2)), clipped_px, ink_px)
+    ys, xs = np.nonzero((strength >= peak) & (strength > 0.15 * top))
+    return Saddles(_refine_given_corners(image, raw(ys, xs), drop_failed=True), clipped_px, ink_px)
 
 
 def _refine_given_corners(
@@ -340,9 +424,13 @@ def _typical_spacing(points: np.ndarray) -> float:
 
 
 def _sort_around(points: np.ndarray) -> np.ndarray:
+    return points[_around(points)]
+
+
+def _around(points: np.ndarray) -> np.ndarray:
+    """Indices that sort ``points`` (N,2) by angle around their centre."""
     c = points.mean(axis=0)
-    angles = np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0])
-    return points[np.argsort(angles)]
+    return np.argsort(np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0]))
 
 
 def _area(poly: np.ndarray) -> float:
@@ -363,34 +451,6 @@ def _inside(point: np.ndarray, poly: np.ndarray) -> bool:
         )
         > 0
     )
-
-
-def _uniform_inside(image: np.ndarray, quad: np.ndarray) -> bool:
-    """Points inside near the corners have one colour; points across the edges (the four
-    edge neighbours) the other."""
-    c = quad.mean(axis=0)
-    inner = quad + 0.2 * (c - quad)
-    mids = 0.5 * (quad + np.roll(quad, -1, axis=0))
-    outer = mids + 0.25 * (mids - c)
-    red = image[..., 2]
-    h, w = red.shape
-
-    def sample(pts: np.ndarray) -> np.ndarray | None:
-        ij = np.round(pts).astype(int)
-        if (
-            np.any(ij[:, 0] < 0)
-            or np.any(ij[:, 1] < 0)
-            or np.any(ij[:, 0] >= w)
-            or np.any(ij[:, 1] >= h)
-        ):
-            return None
-        return red[ij[:, 1], ij[:, 0]].astype(np.float64)
-
-    a, b = sample(inner), sample(outer)
-    if a is None or b is None:
-        return False
-    contrast = abs(a.mean() - b.mean())
-    return bool(contrast > 40 and np.ptp(a) < 0.5 * contrast and np.ptp(b) < 0.5 * contrast)
 
 
 def _order_square(square: np.ndarray, camera: CameraModel) -> np.ndarray:

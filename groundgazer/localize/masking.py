@@ -65,21 +65,26 @@ class MarkerMask:
         return out
 
 
+def ink_pixels(bgr: np.ndarray, *, local_max_px: int) -> np.ndarray:
+    """``(rows, cols)`` bool: marker ink (or a dark object) in a BGR uint8 view of the floor, the
+    local maximum of blue taken over ``local_max_px`` (about ``LOCAL_MAX_M`` of floor)."""
+    blue = np.ascontiguousarray(bgr[..., 0])
+    k = max(3, int(local_max_px) | 1)
+    local_max = cv2.dilate(blue, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    b = blue.astype(np.float32)
+    red = bgr[..., 2].astype(np.float32)
+    # dark in blue (both floor colours are bright there) and not blue-ish: a blue square in the
+    # robot's shadow is dark-ish in blue too, but stays four times brighter in blue than in red
+    return (b < INK_FRACTION * local_max.astype(np.float32)) & (b < INK_BLUE_RED * red + 8.0)
+
+
 def marker_mask(
     window_bgr: np.ndarray, window: FloorWindow, *, m_per_px: float, grow_m: float
 ) -> MarkerMask | None:
     """The marker sheets of ``window``'s view (BGR uint8, sampled at ``m_per_px``), or None when
     it shows no ink.  ``grow_m``: how far a sheet reaches beyond its ink (quiet zone and paper
     margin)."""
-    valid = window.valid
-    blue = np.ascontiguousarray(window_bgr[..., 0])
-    k = max(3, int(round(LOCAL_MAX_M / m_per_px)) | 1)
-    local_max = cv2.dilate(blue, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-    b = blue.astype(np.float32)
-    red = window_bgr[..., 2].astype(np.float32)
-    # dark in blue (both floor colours are bright there) and not blue-ish: a blue square in the
-    # robot's shadow is dark-ish in blue too, but stays four times brighter in blue than in red
-    ink = (b < INK_FRACTION * local_max.astype(np.float32)) & (b < INK_BLUE_RED * red + 8.0) & valid
+    ink = ink_pixels(window_bgr, local_max_px=int(round(LOCAL_MAX_M / m_per_px))) & window.valid
     if int(ink.sum()) < MIN_INK_PX:
         return None
     r = max(1, int(np.ceil(grow_m / m_per_px)))
