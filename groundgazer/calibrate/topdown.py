@@ -33,18 +33,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from groundgazer.calibrate.laser_arms import FreeArms, fit_free_arms
 from groundgazer.camera import CameraModel
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import corner_and_quadrant_points, grow_corners, refiner
-from groundgazer.localize.crosshair import (
-    DEFAULT_FLOOR_BGR,
-    CrosshairFit,
-    arm_curvature,
-    laser_coefficients,
-)
+from groundgazer.localize.crosshair import DEFAULT_FLOOR_BGR, CrosshairFit, laser_coefficients
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.markers import detect_markers
 from groundgazer.localize.masking import ink_pixels
@@ -64,6 +60,29 @@ class TopDownCalibration:
     corners_px: np.ndarray  # (N,2) all corners in the final fit
     residual_px: float
     forward_from: str  # "marker" or "image-up"
+    notes: tuple[str, ...] = ()  # what the frame could not measure and the rig keeps as it was
+
+    @property
+    def camera_height_m(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[0]
+
+    @property
+    def camera_tilt_deg(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
+
+
+def camera_over_floor(H_robot_normalized: np.ndarray) -> tuple[float, float]:
+    """The camera's height over the floor (m) and the tilt of its optical axis from straight
+    down (deg), from the top-down homography: H_normalized_robot = lambda [r1 r2 t] for the
+    floor plane z = 0 (Zhang's plane-based calibration, with K already undone)."""
+    G = np.linalg.inv(np.asarray(H_robot_normalized, dtype=np.float64))
+    scale = 2.0 / (np.linalg.norm(G[:, 0]) + np.linalg.norm(G[:, 1]))
+    r1, r2, t = G[:, 0] * scale, G[:, 1] * scale, G[:, 2] * scale
+    r3 = np.cross(r1, r2)
+    r3 /= np.linalg.norm(r3)
+    height = abs(float(r3 @ t))
+    tilt = float(np.rad2deg(np.arccos(min(1.0, abs(float(r3[2]))))))
+    return height, tilt
 
 
 def calibrate_topdown(
@@ -122,11 +141,16 @@ def calibrate_topdown(
     )
     config = LocalizerConfig()
     result_rig, crosshair_px, corners, residual = current, seed, np.zeros((0, 2)), float("nan")
-    for _ in range(2):
+    arms: FreeArms | None = None
+    H, centre = H_normalized_lattice, seed_lattice
+    for _ in range(3):
         regions = RigRegions.build(current, floor, config)
         m = measure_frame(image, current, regions, config, square_m=s)
         if m.homography is None or m.corners is None:
-            raise CalibrationError("too few chessboard corners around the crosshair")
+            raise CalibrationError(
+                "too few chessboard corners around the crosshair"
+                + _spoilt_corners(image, camera, H, centre)
+            )
         if m.centre_lattice is None:
             raise CalibrationError("the laser crosshair was not found near its rough position")
         # the measurement's lattice axis p is within 45 deg of the current robot +x (= forward)
@@ -134,55 +158,192 @@ def calibrate_topdown(
         turns = int(np.round(heading / 90.0)) % 4
         forward = np.round([np.cos(np.deg2rad(90 * turns)), np.sin(np.deg2rad(90 * turns))])
         H = m.homography.H_normalized_lattice
+        centre = m.centre_lattice
         laser = None
         if mode == "laser" and m.crosshair is not None:
-            base = np.rad2deg(np.arctan2(forward[1], forward[0]))
-            bow_x, bow_y = _arm_bows(m.crosshair, current)
+            arms = fit_free_arms(
+                m.crosshair,
+                m.homography.H_lattice_normalized @ current.require_topdown().H_normalized_robot,
+                known_curvatures_per_m=_known_bows(current),
+                origin_lattice=m.centre_lattice,
+                forward_lattice=forward,
+                square_m=s,
+                clear=_unclipped_samples(image, current, m.crosshair),
+                max_bow_se_per_m=MAX_BOW_SE_PER_M,
+            )
+            if arms is None:
+                raise CalibrationError(
+                    "a laser arm has too few clear line centres (glare or markers over it); "
+                    "take the frame at another spot"
+                )
+            centre = arms.centre_lattice
             laser = {
-                "x_arm_deg": float(_wrap(m.crosshair.arm_x.angle_deg - base)),
-                "y_arm_deg": float(_wrap(m.crosshair.arm_y.angle_deg - base)),
-                "x_arm_curvature_per_m": bow_x,
-                "y_arm_curvature_per_m": bow_y,
+                "x_arm_deg": round(float(arms.x.angle_deg), 4),
+                "y_arm_deg": round(float(90.0 + arms.y.angle_deg), 4),
+                "x_arm_curvature_per_m": _bow(arms.x.curvature_per_m),
+                "y_arm_curvature_per_m": _bow(arms.y.curvature_per_m),
             }
         current = _rig_with(
             rig,
             H,
-            m.centre_lattice,
+            centre,
             forward,
             s,
             mode=mode,
             expected_px=seed if mode == "virtual" else None,
             laser=laser,
         )
-        crosshair_px = camera.distort_normalized(apply_homography(H, m.centre_lattice[None]))[0]
+        crosshair_px = camera.distort_normalized(apply_homography(H, centre[None]))[0]
         corners, residual = m.corners.px, m.homography.residual_px
         result_rig = current
-    return TopDownCalibration(result_rig, crosshair_px, square, corners, residual, forward_from)
+    _check_result(corners, residual, arms, crosshair_px, camera)
+    notes = tuple(
+        f"the laser's {name} arm's bow could not be measured in this frame "
+        f"(kept at {known:g} /m); calibrate at a spot with both sides of that arm clear"
+        for name, arm, known in zip(
+            ("x", "y"), (arms.x, arms.y) if arms else (), _known_bows(rig), strict=False
+        )
+        if not arm.bow_measured
+    )
+    return TopDownCalibration(
+        result_rig, crosshair_px, square, corners, residual, forward_from, notes
+    )
 
 
 MIN_BOW_PER_M = 0.01  # a bow below this is left out (0.11 mm sagitta over 300 mm, 0.04 mm bias)
+MAX_RESIDUAL_PX = (
+    2.0  # corner fit RMS above this: not a flat chessboard (mat folded, wrong lattice)
+)
+MIN_CORNERS = 8
+MAX_ARM_SIGMA_M = 0.0004  # an arm's line centres scattered more than this: not a clean laser line
+MAX_ARM_ANGLE_SE_DEG = 0.05  # an arm's direction less certain than this: seen too little
+MAX_BOW_SE_PER_M = (
+    0.012  # an arm's bow less certain than this: refused (a wrong bow biases every frame)
+)
+MAX_ARM_TURN_DEG = 5.0  # arms further than this from 0 / 90 deg: not a crosshair at heading 90
 
 
-def _arm_bows(fit: CrosshairFit, rig: Rig) -> tuple[float, float]:
-    """Each laser arm's bow (1/m, towards the arm's left): the rig's current one plus what is
-    left in this frame's line centres, where that stands four standard errors out of zero and
-    the bow is at least ``MIN_BOW_PER_M`` (an arm along a chessboard edge has lopsided profiles
-    that look slightly bent; a laser's real bow is a property of its optics)."""
+def _spoilt_corners(
+    image: np.ndarray, camera: CameraModel, H_normalized_lattice: np.ndarray, centre: np.ndarray
+) -> str:
+    """Why the corners around the crosshair were not found, as a clause of the error message:
+    how many of the 16 nearest are clipped by glare or lie on marker ink (empty when none)."""
+    base = np.floor(centre)
+    idx = np.array([(i, j) for i in range(-1, 3) for j in range(-1, 3)], dtype=np.float64) + base
+    px = camera.distort_normalized(apply_homography(H_normalized_lattice, idx))
+    h, w = image.shape[:2]
+    clipped = ink = 0
+    for u, v in px[np.isfinite(px).all(axis=1)]:
+        x0, y0 = int(u) - 6, int(v) - 6
+        if x0 < 0 or y0 < 0 or x0 + 13 > w or y0 + 13 > h:
+            continue
+        patch = image[y0 : y0 + 13, x0 : x0 + 13]
+        if clipped_glare(patch).any():
+            clipped += 1
+        elif ink_pixels(patch, local_max_px=13).any():
+            ink += 1
+    parts = [f"{clipped} clipped by glare"] if clipped else []
+    parts += [f"{ink} on marker ink"] if ink else []
+    if not parts:
+        return ""
+    return (
+        f" (of the 16 nearest, {' and '.join(parts)}); take the frame at another spot "
+        "or give the square's corners with --corners"
+    )
+
+
+def _unclipped_samples(
+    image: np.ndarray, rig: Rig, fit: CrosshairFit
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per arm, ``(N,)`` bool: the line centre's pixel is at least 4 px from clipped glare
+    (the laser's profile is cut flat there, and its centroid pulled towards the glare)."""
+    if fit.samples is None:
+        return None
+    # the glare's soft halo adds to every channel, which the laser signal G - a R - b B does
+    # not cancel (a + b != 1): a halo across an arm pulls its centroid, so keep well away
+    core = cv2.resize(
+        clipped_glare(image).astype(np.uint8), None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA
+    )
+    halo = cv2.dilate(
+        (core > 0).astype(np.uint8),
+        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * GLARE_HALO_PX // 4 + 1,) * 2),
+    )
+    clipped = cv2.resize(halo, (image.shape[1], image.shape[0]), interpolation=cv2.INTER_NEAREST)
+    h, w = clipped.shape
+    H = rig.require_topdown().H_normalized_robot
+    out = []
+    for samples in fit.samples:
+        px = rig.camera.distort_normalized(apply_homography(H, samples.points_m))
+        ok = np.isfinite(px).all(axis=1)
+        ij = np.round(np.where(ok[:, None], px, 0.0)).astype(np.int64)
+        ok &= (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < w) & (ij[:, 1] < h)
+        clear = ok.copy()
+        clear[ok] = clipped[ij[ok, 1], ij[ok, 0]] == 0
+        out.append(clear)
+    return out[0], out[1]
+
+
+def _known_bows(rig: Rig) -> tuple[float, float]:
     section = rig.extra.get("laser")
     current = section if isinstance(section, dict) else {}
-    out = []
-    assert fit.samples is not None
-    for axis, samples in enumerate(fit.samples):
-        key = ("x", "y")[axis] + "_arm_curvature_per_m"
-        bow = float(current.get(key, 0.0))
-        points = samples.points_m
-        # the x arm's left is robot +y, the y arm's is robot -x
-        across = points[:, 1] if axis == 0 else -points[:, 0]
-        found = arm_curvature(samples.stations_m, across, samples.weights)
-        if found is not None and abs(found[0]) >= 4.0 * found[1]:
-            bow += found[0]
-        out.append(round(bow, 4) if abs(bow) >= MIN_BOW_PER_M else 0.0)
-    return out[0], out[1]
+    return (
+        float(current.get("x_arm_curvature_per_m", 0.0)),
+        float(current.get("y_arm_curvature_per_m", 0.0)),
+    )
+
+
+def _bow(curvature_per_m: float) -> float:
+    """A measured bow as written to rig.yaml: left out below ``MIN_BOW_PER_M`` (noise of a
+    straight arm, and an arm along a chessboard edge has lopsided profiles that look bent)."""
+    return round(float(curvature_per_m), 4) if abs(curvature_per_m) >= MIN_BOW_PER_M else 0.0
+
+
+def _check_result(
+    corners_px: np.ndarray,
+    residual_px: float,
+    arms: FreeArms | None,
+    crosshair_px: np.ndarray,
+    camera: CameraModel,
+) -> None:
+    """Refuse a calibration its own numbers do not support (CalibrationError, one line)."""
+    if len(corners_px) < MIN_CORNERS:
+        raise CalibrationError(
+            f"only {len(corners_px)} chessboard corners fitted (need {MIN_CORNERS}); "
+            "take the frame at another spot or give the square's corners with --corners"
+        )
+    if not residual_px <= MAX_RESIDUAL_PX:
+        raise CalibrationError(
+            f"the chessboard corners fit a plane only to {residual_px:.2f} px RMS "
+            f"(at most {MAX_RESIDUAL_PX}); is the mat folded there? take the frame at another spot"
+        )
+    spread = corners_px - crosshair_px
+    if not (np.any(spread[:, 0] < 0) and np.any(spread[:, 0] > 0)) or not (
+        np.any(spread[:, 1] < 0) and np.any(spread[:, 1] > 0)
+    ):
+        raise CalibrationError(
+            "the corners fitted lie to one side of the crosshair only; "
+            "take the frame at another spot or give the square's corners with --corners"
+        )
+    if arms is None:
+        return
+    for name, arm, nominal in (("x", arms.x, 0.0), ("y", arms.y, 0.0)):
+        if arm.sigma_m > MAX_ARM_SIGMA_M:
+            raise CalibrationError(
+                f"the laser's {name} arm is scattered by {arm.sigma_m * 1000:.2f} mm "
+                f"(at most {MAX_ARM_SIGMA_M * 1000:.1f}); glare or shadow over it? "
+                "take the frame at another spot"
+            )
+        if arm.angle_se_deg > MAX_ARM_ANGLE_SE_DEG:
+            raise CalibrationError(
+                f"the laser's {name} arm is seen too little to measure its direction "
+                f"(+-{arm.angle_se_deg:.3f} deg; glare, shadow or markers over it?); "
+                "take the frame at another spot"
+            )
+        if abs(arm.angle_deg - nominal) > MAX_ARM_TURN_DEG:
+            raise CalibrationError(
+                f"the laser's {name} arm is {arm.angle_deg:+.1f} deg off the lattice; "
+                "take the frame with the robot at heading 90 deg (along the grid)"
+            )
 
 
 def _wrap(angle: float) -> float:
@@ -195,9 +356,16 @@ def find_laser_seed(image: np.ndarray, *, min_pixels: int = 200) -> np.ndarray:
     small = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA).astype(np.float32)
     a, b = laser_coefficients(*DEFAULT_FLOOR_BGR)
     signal = small[..., 1] - a * small[..., 2] - b * small[..., 0]
+    clipped = clipped_glare(small)
+    signal[clipped] = 0.0  # glare is white, not green: it would swamp the threshold
     threshold = max(12.0, float(np.percentile(signal, 99.5)) * 0.5)
     v, u = np.nonzero(signal > threshold)
     if len(u) < min_pixels // 4:
+        if clipped.mean() > 0.05:
+            raise CalibrationError(
+                f"no laser crosshair found, and {100 * clipped.mean():.0f} % of the frame is "
+                "clipped by glare; take the frame at another spot (or dim the lamps)"
+            )
         raise CalibrationError(
             "no laser crosshair in the image (nothing green enough); use --virtual for a rig without laser"
         )
@@ -257,13 +425,20 @@ def _ransac_line(
 
 
 # ---------------------------------------------------------------- the square
-SATURATED_DN = 250  # a pixel at or above this in any channel is clipped (glare): nothing to fit
+GLARE_HALO_PX = 60  # line centres this close to clipped glare are not used for the arms
+SATURATED_DN = 250  # a pixel at or above this in blue and red is clipped (glare): nothing to fit
 HIT_LATTICE = (
     0.12  # a saddle within this many squares of a hypothesis' lattice point agrees with it
 )
 HYPOTHESIS_REACH = 4.5  # squares from the hypothesis' square within which agreeing saddles count
 NEAREST_SADDLES = 12  # hypotheses are squares of four of the saddles nearest the crosshair
 MIN_AGREEING = 8  # fewer agreeing saddles than this: no lattice is trusted
+
+
+def clipped_glare(bgr: np.ndarray) -> np.ndarray:
+    """``(rows, cols)`` bool: clipped by glare.  Glare adds to every channel, so blue and red
+    clip together; the green laser line alone clips only green, and is no glare."""
+    return np.minimum(bgr[..., 0], bgr[..., 2]) >= SATURATED_DN
 
 
 @dataclass(frozen=True)
@@ -362,7 +537,7 @@ def chessboard_saddles(image: np.ndarray, centre_px: np.ndarray, *, radius_px: i
     small_bgr = cv2.resize(crop, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
     small = small_bgr[..., 2].astype(np.float32)
     # glare: any clipped pixel in a quarter-scale cell spoils a corner there (and a few cells on)
-    clipped_full = (crop.max(axis=2) >= SATURATED_DN).astype(np.uint8)
+    clipped_full = clipped_glare(crop).astype(np.uint8)
     clipped_small = cv2.resize(
         clipped_full, (small.shape[1], small.shape[0]), interpolation=cv2.INTER_AREA
     )
@@ -603,6 +778,7 @@ def _rig_with(
 __all__ = [
     "TopDownCalibration",
     "calibrate_topdown",
+    "camera_over_floor",
     "chessboard_saddles",
     "find_crosshair_square",
     "find_laser_seed",

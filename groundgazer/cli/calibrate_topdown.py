@@ -18,8 +18,10 @@ the floor's +y, i.e. along the grid columns towards increasing rows), the laser
 crosshair inside a square.  The command finds the crosshair and its square
 itself, fits ~25 corners around it, and writes topdown.H_robot_normalized
 (robot origin = crosshair centre, robot +x = world +y, robot +y = world -x),
-crosshair.expected_px and the laser arms' directions (section laser) into the
-output rig; all other sections are kept.
+crosshair.expected_px and the laser arms' directions and bows (section laser)
+into the output rig; all other sections are kept.  It refuses, with the cause,
+a frame its own numbers do not support (corners clipped by glare or on marker
+ink, a corner fit worse than 2 px, an arm seen too little); another spot helps.
 
 --corners u1,v1,u2,v2,u3,v3,u4,v4: the four corners of the crosshair's square
 in raw-image pixels, in any order (they are sorted around their centre and
@@ -83,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
     u, v = result.crosshair_px
     print(
         f"wrote {args.output}: crosshair at ({u:.2f}, {v:.2f}) px, {len(result.corners_px)} corners, "
-        f"residual {result.residual_px:.3f} px, forward from {result.forward_from}"
+        f"residual {result.residual_px:.3f} px, forward from {result.forward_from}; camera "
+        f"{result.camera_height_m * 1000:.1f} mm over the floor, tilted {result.camera_tilt_deg:.2f} deg"
     )
+    for note in result.notes:
+        print(f"note: {note}")
     return 0

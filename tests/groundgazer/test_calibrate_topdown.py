@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 
 from groundgazer.calibrate.topdown import calibrate_topdown
+from groundgazer.camera import CameraModel
 from groundgazer.cli import main
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import save_floor
 from groundgazer.geometry import apply_homography, wrap_deg
 from groundgazer.localize import Localizer
-from groundgazer.rig import Rig, load_rig, save_rig
+from groundgazer.rig import Mount, Rig, load_rig, save_rig
 from groundgazer.sim import Simulator, preset
 
 
@@ -199,3 +200,69 @@ def test_a_bowed_laser_is_measured_and_taken_out_of_every_frame() -> None:
     )
     assert error_mm(sim.rig) < 0.03
     assert error_mm(straight) > 0.06
+
+
+# ------------------------------------------------------------------ the `real` preset
+PINHOLE = CameraModel(
+    "pinhole",
+    1920,
+    1200,
+    np.array([[700.0, 0, 959.5], [0, 700.0, 599.5], [0, 0, 1]]),
+    np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
+)
+REAL_RIGS = {
+    "fisheye": {},
+    "pinhole": dict(camera=PINHOLE, mount=Mount((-0.12, 0.0, 0.25), tilt_deg=25.0)),
+}
+
+
+@lru_cache(maxsize=2)
+def real_standing(lens: str) -> tuple[Simulator, np.ndarray]:
+    """A still frame of the `real` preset (glare beside the crosshair, the robot's shadow
+    behind it, markers, wavy mat, print errors, bowed and skewed laser) at heading 90 deg."""
+    sim = Simulator(replace(preset("real"), **REAL_RIGS[lens]), seed=0, frames=1)
+    sim.trajectory = StandStill(2.8772, 2.2430, 90.0)
+    return sim, sim.render(0)
+
+
+def camera_in_robot(sim: Simulator) -> tuple[float, float]:
+    """The frame's true camera height (m) and tilt from straight down (deg), vibration and
+    body tilt included (the rig's mount does not have them)."""
+    pose = sim.truth(0)
+    a = np.deg2rad(pose.theta_deg)
+    T_world_robot = np.eye(4)
+    T_world_robot[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    T_world_robot[:2, 3] = (pose.x_m, pose.y_m)
+    T_robot_camera = np.linalg.inv(T_world_robot) @ sim.render_truth(0).T_world_camera
+    return float(T_robot_camera[2, 3]), float(np.rad2deg(np.arccos(-T_robot_camera[2, 2])))
+
+
+@pytest.mark.parametrize("lens", list(REAL_RIGS))
+def test_real_preset_still_frame_calibrates(lens: str) -> None:
+    sim, frame = real_standing(lens)
+    result = calibrate_topdown(frame, Rig(camera=sim.rig.camera), sim.floor)
+    height_m, tilt_deg = camera_in_robot(sim)
+    assert abs(result.camera_height_m - height_m) < 0.002
+    assert abs(result.camera_tilt_deg - tilt_deg) < 0.3
+    truth = sim.render_truth(0).crosshair_px
+    assert np.linalg.norm(np.asarray(result.rig.crosshair.expected_px) - truth) < 0.5
+    laser, true_laser = result.rig.extra["laser"], sim.rig.extra["laser"]
+    assert abs(laser["x_arm_deg"] - true_laser["x_arm_deg"]) < 0.1
+    assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 0.2
+
+
+def test_a_floor_clipped_by_glare_is_refused_with_the_cause() -> None:
+    sim = standing()
+    frame = standing_frame().copy()
+    h, w = frame.shape[:2]
+    # a lamp's reflection over the middle of the view: the floor clips, the laser still shows
+    bgr = frame.astype(np.int32)
+    floor = bgr[..., 1] - np.maximum(bgr[..., 0], bgr[..., 2]) < 30
+    middle = np.zeros(floor.shape, dtype=bool)
+    middle[h // 4 : 3 * h // 4, w // 4 : 3 * w // 4] = True
+    frame[floor & middle] = 255
+    with pytest.raises(CalibrationError) as info:
+        calibrate_topdown(frame, Rig(camera=sim.rig.camera), sim.floor)
+    message = str(info.value)
+    assert len(message.splitlines()) == 1
+    assert "glare" in message and "another spot" in message
