@@ -216,7 +216,7 @@ MAX_RESIDUAL_PX = (
 )
 MIN_CORNERS = 8
 MAX_ARM_SIGMA_M = 0.0004  # an arm's line centres scattered more than this: not a clean laser line
-MAX_ARM_ANGLE_SE_DEG = 0.05  # an arm's direction less certain than this: seen too little
+MAX_ARM_ANGLE_SE_DEG = 0.1  # an arm's direction less certain than this: seen too little
 MAX_BOW_SE_PER_M = (
     0.012  # an arm's bow less certain than this: refused (a wrong bow biases every frame)
 )

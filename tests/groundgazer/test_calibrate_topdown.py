@@ -266,3 +266,37 @@ def test_a_floor_clipped_by_glare_is_refused_with_the_cause() -> None:
     message = str(info.value)
     assert len(message.splitlines()) == 1
     assert "glare" in message and "another spot" in message
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lens", list(REAL_RIGS))
+def test_a_real_drive_scores_with_the_calibrated_rig_as_with_the_true_one(lens: str) -> None:
+    """The `real` drive (40 frames) localized with the rig calibrated from a still frame of
+    the same preset scores within 0.05 mm MAE of the sim's true rig, with no more wrong
+    squares (the drive's ``motion`` section, which calibration does not write, is the sim's)."""
+    still, frame = real_standing(lens)
+    calibrated = calibrate_topdown(frame, Rig(camera=still.rig.camera), still.floor).rig
+    sim = Simulator(replace(preset("real"), **REAL_RIGS[lens]), seed=0, frames=40)
+    frames = [sim.render(k) for k in range(40)]
+    rigs = {
+        "true": sim.rig,
+        "calibrated": replace(
+            calibrated, extra={**calibrated.extra, "motion": sim.rig.extra["motion"]}
+        ),
+    }
+    score = {}
+    for name, rig in rigs.items():
+        localizer = Localizer(rig, sim.floor)
+        for k, image in enumerate(frames):
+            localizer.process(image, t=k / sim.fps, frame=k)
+        errors, wrong = [], 0
+        for pose in localizer.revised_poses():
+            if not pose.has_pose:
+                continue
+            truth = sim.truth(pose.frame)
+            errors.append(np.hypot(pose.x_m - truth.x_m, pose.y_m - truth.y_m) * 1000)
+            wrong += pose.square != truth.square
+        score[name] = (float(np.mean(errors)), len(errors), wrong)
+    assert score["calibrated"][1] >= score["true"][1]
+    assert score["calibrated"][0] < score["true"][0] + 0.05
+    assert score["calibrated"][2] <= score["true"][2]
