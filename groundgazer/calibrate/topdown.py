@@ -673,6 +673,10 @@ def _grow_lattice(
     if fit is None:
         raise CalibrationError(
             "the chessboard around the crosshair could not be followed (too few corners)"
+            + (
+                _spoilt_corners(image, camera, H, np.array([0.5, 0.5]))
+                or "; take the frame at another spot or give the square's corners with --corners"
+            )
         )
     return fit.H_normalized_lattice
 
