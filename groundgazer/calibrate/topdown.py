@@ -33,20 +33,17 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from groundgazer.calibrate.laser_arms import FreeArms, fit_free_arms
 from groundgazer.camera import CameraModel
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import corner_and_quadrant_points, grow_corners, refiner
-from groundgazer.localize.crosshair import (
-    DEFAULT_FLOOR_BGR,
-    CrosshairFit,
-    arm_curvature,
-    laser_coefficients,
-)
+from groundgazer.localize.crosshair import DEFAULT_FLOOR_BGR, CrosshairFit, laser_coefficients
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.markers import detect_markers
+from groundgazer.localize.masking import ink_pixels
 from groundgazer.localize.measure import RigRegions, measure_frame
 from groundgazer.rig import Crosshair, Rig, TopDown
 
@@ -63,6 +60,29 @@ class TopDownCalibration:
     corners_px: np.ndarray  # (N,2) all corners in the final fit
     residual_px: float
     forward_from: str  # "marker" or "image-up"
+    notes: tuple[str, ...] = ()  # what the frame could not measure and the rig keeps as it was
+
+    @property
+    def camera_height_m(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[0]
+
+    @property
+    def camera_tilt_deg(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
+
+
+def camera_over_floor(H_robot_normalized: np.ndarray) -> tuple[float, float]:
+    """The camera's height over the floor (m) and the tilt of its optical axis from straight
+    down (deg), from the top-down homography: H_normalized_robot = lambda [r1 r2 t] for the
+    floor plane z = 0 (Zhang's plane-based calibration, with K already undone)."""
+    G = np.linalg.inv(np.asarray(H_robot_normalized, dtype=np.float64))
+    scale = 2.0 / (np.linalg.norm(G[:, 0]) + np.linalg.norm(G[:, 1]))
+    r1, r2, t = G[:, 0] * scale, G[:, 1] * scale, G[:, 2] * scale
+    r3 = np.cross(r1, r2)
+    r3 /= np.linalg.norm(r3)
+    height = abs(float(r3 @ t))
+    tilt = float(np.rad2deg(np.arccos(min(1.0, abs(float(r3[2]))))))
+    return height, tilt
 
 
 def calibrate_topdown(
@@ -97,11 +117,11 @@ def calibrate_topdown(
         square = _refine_given_corners(
             image, np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
         )
+        if not _inside(seed, _sort_around(square)):
+            raise CalibrationError("the crosshair centre is not inside the square's four corners")
     else:
-        square = find_crosshair_square(image, seed)
+        square = find_crosshair_square(image, seed, camera)
     square = _order_square(square, camera)
-    if not _inside(seed, square):
-        raise CalibrationError("the crosshair centre is not inside the square's four corners")
     H_normalized_lattice = _grow_lattice(image, camera, square)
     seed_lattice = apply_homography(
         np.linalg.inv(H_normalized_lattice), camera.undistort_normalized(seed[None])
@@ -121,11 +141,16 @@ def calibrate_topdown(
     )
     config = LocalizerConfig()
     result_rig, crosshair_px, corners, residual = current, seed, np.zeros((0, 2)), float("nan")
-    for _ in range(2):
+    arms: FreeArms | None = None
+    H, centre = H_normalized_lattice, seed_lattice
+    for _ in range(3):
         regions = RigRegions.build(current, floor, config)
         m = measure_frame(image, current, regions, config, square_m=s)
         if m.homography is None or m.corners is None:
-            raise CalibrationError("too few chessboard corners around the crosshair")
+            raise CalibrationError(
+                "too few chessboard corners around the crosshair"
+                + _spoilt_corners(image, camera, H, centre)
+            )
         if m.centre_lattice is None:
             raise CalibrationError("the laser crosshair was not found near its rough position")
         # the measurement's lattice axis p is within 45 deg of the current robot +x (= forward)
@@ -133,55 +158,192 @@ def calibrate_topdown(
         turns = int(np.round(heading / 90.0)) % 4
         forward = np.round([np.cos(np.deg2rad(90 * turns)), np.sin(np.deg2rad(90 * turns))])
         H = m.homography.H_normalized_lattice
+        centre = m.centre_lattice
         laser = None
         if mode == "laser" and m.crosshair is not None:
-            base = np.rad2deg(np.arctan2(forward[1], forward[0]))
-            bow_x, bow_y = _arm_bows(m.crosshair, current)
+            arms = fit_free_arms(
+                m.crosshair,
+                m.homography.H_lattice_normalized @ current.require_topdown().H_normalized_robot,
+                known_curvatures_per_m=_known_bows(current),
+                origin_lattice=m.centre_lattice,
+                forward_lattice=forward,
+                square_m=s,
+                clear=_unclipped_samples(image, current, m.crosshair),
+                max_bow_se_per_m=MAX_BOW_SE_PER_M,
+            )
+            if arms is None:
+                raise CalibrationError(
+                    "a laser arm has too few clear line centres (glare or markers over it); "
+                    "take the frame at another spot"
+                )
+            centre = arms.centre_lattice
             laser = {
-                "x_arm_deg": float(_wrap(m.crosshair.arm_x.angle_deg - base)),
-                "y_arm_deg": float(_wrap(m.crosshair.arm_y.angle_deg - base)),
-                "x_arm_curvature_per_m": bow_x,
-                "y_arm_curvature_per_m": bow_y,
+                "x_arm_deg": round(float(arms.x.angle_deg), 4),
+                "y_arm_deg": round(float(90.0 + arms.y.angle_deg), 4),
+                "x_arm_curvature_per_m": _bow(arms.x.curvature_per_m),
+                "y_arm_curvature_per_m": _bow(arms.y.curvature_per_m),
             }
         current = _rig_with(
             rig,
             H,
-            m.centre_lattice,
+            centre,
             forward,
             s,
             mode=mode,
             expected_px=seed if mode == "virtual" else None,
             laser=laser,
         )
-        crosshair_px = camera.distort_normalized(apply_homography(H, m.centre_lattice[None]))[0]
+        crosshair_px = camera.distort_normalized(apply_homography(H, centre[None]))[0]
         corners, residual = m.corners.px, m.homography.residual_px
         result_rig = current
-    return TopDownCalibration(result_rig, crosshair_px, square, corners, residual, forward_from)
+    _check_result(corners, residual, arms, crosshair_px, camera)
+    notes = tuple(
+        f"the laser's {name} arm's bow could not be measured in this frame "
+        f"(kept at {known:g} /m); calibrate at a spot with both sides of that arm clear"
+        for name, arm, known in zip(
+            ("x", "y"), (arms.x, arms.y) if arms else (), _known_bows(rig), strict=False
+        )
+        if not arm.bow_measured
+    )
+    return TopDownCalibration(
+        result_rig, crosshair_px, square, corners, residual, forward_from, notes
+    )
 
 
 MIN_BOW_PER_M = 0.01  # a bow below this is left out (0.11 mm sagitta over 300 mm, 0.04 mm bias)
+MAX_RESIDUAL_PX = (
+    2.0  # corner fit RMS above this: not a flat chessboard (mat folded, wrong lattice)
+)
+MIN_CORNERS = 8
+MAX_ARM_SIGMA_M = 0.0004  # an arm's line centres scattered more than this: not a clean laser line
+MAX_ARM_ANGLE_SE_DEG = 0.1  # an arm's direction less certain than this: seen too little
+MAX_BOW_SE_PER_M = (
+    0.012  # an arm's bow less certain than this: refused (a wrong bow biases every frame)
+)
+MAX_ARM_TURN_DEG = 5.0  # arms further than this from 0 / 90 deg: not a crosshair at heading 90
 
 
-def _arm_bows(fit: CrosshairFit, rig: Rig) -> tuple[float, float]:
-    """Each laser arm's bow (1/m, towards the arm's left): the rig's current one plus what is
-    left in this frame's line centres, where that stands four standard errors out of zero and
-    the bow is at least ``MIN_BOW_PER_M`` (an arm along a chessboard edge has lopsided profiles
-    that look slightly bent; a laser's real bow is a property of its optics)."""
+def _spoilt_corners(
+    image: np.ndarray, camera: CameraModel, H_normalized_lattice: np.ndarray, centre: np.ndarray
+) -> str:
+    """Why the corners around the crosshair were not found, as a clause of the error message:
+    how many of the 16 nearest are clipped by glare or lie on marker ink (empty when none)."""
+    base = np.floor(centre)
+    idx = np.array([(i, j) for i in range(-1, 3) for j in range(-1, 3)], dtype=np.float64) + base
+    px = camera.distort_normalized(apply_homography(H_normalized_lattice, idx))
+    h, w = image.shape[:2]
+    clipped = ink = 0
+    for u, v in px[np.isfinite(px).all(axis=1)]:
+        x0, y0 = int(u) - 6, int(v) - 6
+        if x0 < 0 or y0 < 0 or x0 + 13 > w or y0 + 13 > h:
+            continue
+        patch = image[y0 : y0 + 13, x0 : x0 + 13]
+        if clipped_glare(patch).any():
+            clipped += 1
+        elif ink_pixels(patch, local_max_px=13).any():
+            ink += 1
+    parts = [f"{clipped} clipped by glare"] if clipped else []
+    parts += [f"{ink} on marker ink"] if ink else []
+    if not parts:
+        return ""
+    return (
+        f" (of the 16 nearest, {' and '.join(parts)}); take the frame at another spot "
+        "or give the square's corners with --corners"
+    )
+
+
+def _unclipped_samples(
+    image: np.ndarray, rig: Rig, fit: CrosshairFit
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per arm, ``(N,)`` bool: the line centre's pixel is at least 4 px from clipped glare
+    (the laser's profile is cut flat there, and its centroid pulled towards the glare)."""
+    if fit.samples is None:
+        return None
+    # the glare's soft halo adds to every channel, which the laser signal G - a R - b B does
+    # not cancel (a + b != 1): a halo across an arm pulls its centroid, so keep well away
+    core = cv2.resize(
+        clipped_glare(image).astype(np.uint8), None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA
+    )
+    halo = cv2.dilate(
+        (core > 0).astype(np.uint8),
+        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * GLARE_HALO_PX // 4 + 1,) * 2),
+    )
+    clipped = cv2.resize(halo, (image.shape[1], image.shape[0]), interpolation=cv2.INTER_NEAREST)
+    h, w = clipped.shape
+    H = rig.require_topdown().H_normalized_robot
+    out = []
+    for samples in fit.samples:
+        px = rig.camera.distort_normalized(apply_homography(H, samples.points_m))
+        ok = np.isfinite(px).all(axis=1)
+        ij = np.round(np.where(ok[:, None], px, 0.0)).astype(np.int64)
+        ok &= (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < w) & (ij[:, 1] < h)
+        clear = ok.copy()
+        clear[ok] = clipped[ij[ok, 1], ij[ok, 0]] == 0
+        out.append(clear)
+    return out[0], out[1]
+
+
+def _known_bows(rig: Rig) -> tuple[float, float]:
     section = rig.extra.get("laser")
     current = section if isinstance(section, dict) else {}
-    out = []
-    assert fit.samples is not None
-    for axis, samples in enumerate(fit.samples):
-        key = ("x", "y")[axis] + "_arm_curvature_per_m"
-        bow = float(current.get(key, 0.0))
-        points = samples.points_m
-        # the x arm's left is robot +y, the y arm's is robot -x
-        across = points[:, 1] if axis == 0 else -points[:, 0]
-        found = arm_curvature(samples.stations_m, across, samples.weights)
-        if found is not None and abs(found[0]) >= 4.0 * found[1]:
-            bow += found[0]
-        out.append(round(bow, 4) if abs(bow) >= MIN_BOW_PER_M else 0.0)
-    return out[0], out[1]
+    return (
+        float(current.get("x_arm_curvature_per_m", 0.0)),
+        float(current.get("y_arm_curvature_per_m", 0.0)),
+    )
+
+
+def _bow(curvature_per_m: float) -> float:
+    """A measured bow as written to rig.yaml: left out below ``MIN_BOW_PER_M`` (noise of a
+    straight arm, and an arm along a chessboard edge has lopsided profiles that look bent)."""
+    return round(float(curvature_per_m), 4) if abs(curvature_per_m) >= MIN_BOW_PER_M else 0.0
+
+
+def _check_result(
+    corners_px: np.ndarray,
+    residual_px: float,
+    arms: FreeArms | None,
+    crosshair_px: np.ndarray,
+    camera: CameraModel,
+) -> None:
+    """Refuse a calibration its own numbers do not support (CalibrationError, one line)."""
+    if len(corners_px) < MIN_CORNERS:
+        raise CalibrationError(
+            f"only {len(corners_px)} chessboard corners fitted (need {MIN_CORNERS}); "
+            "take the frame at another spot or give the square's corners with --corners"
+        )
+    if not residual_px <= MAX_RESIDUAL_PX:
+        raise CalibrationError(
+            f"the chessboard corners fit a plane only to {residual_px:.2f} px RMS "
+            f"(at most {MAX_RESIDUAL_PX}); is the mat folded there? take the frame at another spot"
+        )
+    spread = corners_px - crosshair_px
+    if not (np.any(spread[:, 0] < 0) and np.any(spread[:, 0] > 0)) or not (
+        np.any(spread[:, 1] < 0) and np.any(spread[:, 1] > 0)
+    ):
+        raise CalibrationError(
+            "the corners fitted lie to one side of the crosshair only; "
+            "take the frame at another spot or give the square's corners with --corners"
+        )
+    if arms is None:
+        return
+    for name, arm, nominal in (("x", arms.x, 0.0), ("y", arms.y, 0.0)):
+        if arm.sigma_m > MAX_ARM_SIGMA_M:
+            raise CalibrationError(
+                f"the laser's {name} arm is scattered by {arm.sigma_m * 1000:.2f} mm "
+                f"(at most {MAX_ARM_SIGMA_M * 1000:.1f}); glare or shadow over it? "
+                "take the frame at another spot"
+            )
+        if arm.angle_se_deg > MAX_ARM_ANGLE_SE_DEG:
+            raise CalibrationError(
+                f"the laser's {name} arm is seen too little to measure its direction "
+                f"(+-{arm.angle_se_deg:.3f} deg; glare, shadow or markers over it?); "
+                "take the frame at another spot"
+            )
+        if abs(arm.angle_deg - nominal) > MAX_ARM_TURN_DEG:
+            raise CalibrationError(
+                f"the laser's {name} arm is {arm.angle_deg:+.1f} deg off the lattice; "
+                "take the frame with the robot at heading 90 deg (along the grid)"
+            )
 
 
 def _wrap(angle: float) -> float:
@@ -194,9 +356,16 @@ def find_laser_seed(image: np.ndarray, *, min_pixels: int = 200) -> np.ndarray:
     small = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA).astype(np.float32)
     a, b = laser_coefficients(*DEFAULT_FLOOR_BGR)
     signal = small[..., 1] - a * small[..., 2] - b * small[..., 0]
+    clipped = clipped_glare(small)
+    signal[clipped] = 0.0  # glare is white, not green: it would swamp the threshold
     threshold = max(12.0, float(np.percentile(signal, 99.5)) * 0.5)
     v, u = np.nonzero(signal > threshold)
     if len(u) < min_pixels // 4:
+        if clipped.mean() > 0.05:
+            raise CalibrationError(
+                f"no laser crosshair found, and {100 * clipped.mean():.0f} % of the frame is "
+                "clipped by glare; take the frame at another spot (or dim the lamps)"
+            )
         raise CalibrationError(
             "no laser crosshair in the image (nothing green enough); use --virtual for a rig without laser"
         )
@@ -256,55 +425,145 @@ def _ransac_line(
 
 
 # ---------------------------------------------------------------- the square
+GLARE_HALO_PX = 60  # line centres this close to clipped glare are not used for the arms
+SATURATED_DN = 250  # a pixel at or above this in blue and red is clipped (glare): nothing to fit
+HIT_LATTICE = (
+    0.12  # a saddle within this many squares of a hypothesis' lattice point agrees with it
+)
+HYPOTHESIS_REACH = 4.5  # squares from the hypothesis' square within which agreeing saddles count
+NEAREST_SADDLES = 12  # hypotheses are squares of four of the saddles nearest the crosshair
+MIN_AGREEING = 8  # fewer agreeing saddles than this: no lattice is trusted
+
+
+def clipped_glare(bgr: np.ndarray) -> np.ndarray:
+    """``(rows, cols)`` bool: clipped by glare.  Glare adds to every channel, so blue and red
+    clip together; the green laser line alone clips only green, and is no glare."""
+    return np.minimum(bgr[..., 0], bgr[..., 2]) >= SATURATED_DN
+
+
+@dataclass(frozen=True)
+class Saddles:
+    """Chessboard X-corner candidates: raw pixels ``(N,2)``, and where nothing can be found:
+    ``clipped_px`` / ``ink_px`` ``(M,2)``, quarter-scale sample points (raw pixels) that are
+    saturated by glare or lie on marker ink (for naming the cause of a failure)."""
+
+    px: np.ndarray
+    clipped_px: np.ndarray
+    ink_px: np.ndarray
+
+
 def find_crosshair_square(
-    image: np.ndarray, seed_px: np.ndarray, *, radius_px: int = 600
+    image: np.ndarray,
+    seed_px: np.ndarray,
+    camera: CameraModel,
+    *,
+    radius_px: int = 600,
 ) -> np.ndarray:
-    """The four raw-pixel corners of the chessboard square that contains ``seed_px`` (unordered)."""
+    """Four raw-pixel corners of one chessboard square near ``seed_px`` (unordered), the square
+    of the lattice hypothesis most saddles agree with.
+
+    Every convex quadrilateral of four of the saddles nearest ``seed_px`` is a hypothesis: a
+    homography from the unit square to it (in undistorted normalized coordinates) predicts
+    the whole lattice, and the saddles that land near its integer points agree.  Saddles on
+    glare and on marker ink are not candidates at all (``chessboard_saddles``).  A quad of
+    two squares or a sheared one (unit area, other lattice vectors) is followed by fewer
+    saddles or by as many; of those within 15 % of the best, the smallest perimeter is the
+    square (a shear's is longer).  The crosshair's own square need not be seen: glare or a
+    marker beside it costs only its corners.
+    """
     saddles = chessboard_saddles(image, seed_px, radius_px=radius_px)
-    if len(saddles) < 4:
-        raise CalibrationError("no chessboard corners found around the crosshair")
-    order = np.argsort(np.linalg.norm(saddles - seed_px, axis=1))
-    near = saddles[order[:10]]
-    best, best_area = None, np.inf
-    for quad in itertools.combinations(range(len(near)), 4):
-        pts = near[list(quad)]
-        ordered = _sort_around(pts)
-        if not _convex(ordered) or not _inside(seed_px, ordered):
+    normalized = camera.undistort_normalized(saddles.px) if len(saddles.px) else saddles.px
+    finite = np.isfinite(normalized).all(axis=1) if len(normalized) else np.zeros(0, bool)
+    px, normalized = saddles.px[finite], normalized[finite]
+    if len(px) < 4:
+        raise CalibrationError(_few_corners_reason(len(px), saddles))
+    # nearest on the floor, roughly: a fisheye crowds the far rows together in pixels
+    seed_normalized = camera.undistort_normalized(np.asarray(seed_px, dtype=np.float64)[None])[0]
+    order = np.argsort(np.linalg.norm(normalized - seed_normalized, axis=1))[:NEAREST_SADDLES]
+    unit = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float32)
+    hypotheses: list[tuple[int, float, np.ndarray]] = []
+    for quad in itertools.combinations(order, 4):
+        ring = np.array(quad)[_around(px[list(quad)])]
+        corners = px[ring]
+        if not _convex(corners):
             continue
-        sides = np.linalg.norm(ordered - np.roll(ordered, -1, axis=0), axis=1)
+        sides = np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)
         if sides.min() < 8 or sides.max() > 3.0 * sides.min():
             continue
-        if not _uniform_inside(image, ordered):
+        quad_normalized = normalized[ring]
+        H = cv2.getPerspectiveTransform(unit, quad_normalized.astype(np.float32))
+        try:
+            lattice = apply_homography(np.linalg.inv(H), normalized)
+        except np.linalg.LinAlgError:
             continue
-        area = _area(ordered)
-        if area < best_area:
-            best, best_area = ordered, area
-    if best is None:
-        raise CalibrationError(
-            "could not find the square around the crosshair; give its corners with --corners"
+        nearest = np.round(lattice)
+        off = np.abs(lattice - nearest).max(axis=1)
+        near = np.abs(lattice - 0.5).max(axis=1) <= HYPOTHESIS_REACH
+        # distinct lattice points: a hypothesis of huge squares puts every saddle near (0, 0)
+        hits = len({tuple(ij) for ij in nearest[(off < HIT_LATTICE) & near]})
+        perimeter = float(
+            np.linalg.norm(quad_normalized - np.roll(quad_normalized, -1, axis=0), axis=1).sum()
         )
-    return _refine_given_corners(image, best)
+        hypotheses.append((hits, perimeter, corners))
+    best_hits = max((h for h, _, _ in hypotheses), default=0)
+    if best_hits < MIN_AGREEING:
+        raise CalibrationError(_few_corners_reason(best_hits, saddles))
+    close = [h for h in hypotheses if h[0] >= 0.85 * best_hits]
+    _, _, corners = min(close, key=lambda h: h[1])
+    return corners
 
 
-def chessboard_saddles(image: np.ndarray, centre_px: np.ndarray, *, radius_px: int) -> np.ndarray:
-    """Raw pixels of chessboard X-corners within ``radius_px`` of ``centre_px`` (Hessian saddles at 1/4 scale)."""
+def _few_corners_reason(found: int, saddles: Saddles) -> str:
+    clipped, ink = len(saddles.clipped_px), len(saddles.ink_px)
+    cause = []
+    if clipped:
+        cause.append(f"{clipped} of the nearby floor samples saturated by glare")
+    if ink:
+        cause.append(f"{ink} on marker ink")
+    why = f" ({'; '.join(cause)})" if cause else ""
+    return (
+        f"only {found} chessboard corners agree on a lattice near the crosshair{why}; "
+        "take the frame at another spot or give the square's corners with --corners"
+    )
+
+
+def chessboard_saddles(image: np.ndarray, centre_px: np.ndarray, *, radius_px: int) -> Saddles:
+    """Chessboard X-corners within ``radius_px`` of ``centre_px`` (Hessian saddles at 1/4
+    scale, refined at full scale), none on saturated glare or marker ink."""
     h, w = image.shape[:2]
     x0, y0 = max(0, int(centre_px[0]) - radius_px), max(0, int(centre_px[1]) - radius_px)
     x1, y1 = min(w, int(centre_px[0]) + radius_px), min(h, int(centre_px[1]) + radius_px)
-    red = np.ascontiguousarray(image[y0:y1, x0:x1, 2])
-    small = cv2.resize(red, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA).astype(np.float32)
+    crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    small_bgr = cv2.resize(crop, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
+    small = small_bgr[..., 2].astype(np.float32)
+    # glare: any clipped pixel in a quarter-scale cell spoils a corner there (and a few cells on)
+    clipped_full = clipped_glare(crop).astype(np.uint8)
+    clipped_small = cv2.resize(
+        clipped_full, (small.shape[1], small.shape[0]), interpolation=cv2.INTER_AREA
+    )
+    clipped = clipped_small > 0
+    # marker ink: about 25 mm of floor is ~10 quarter-scale pixels at this camera's scale
+    ink = ink_pixels(small_bgr, local_max_px=11)
+    blocked = cv2.dilate(
+        (clipped | ink).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+    ).astype(bool)
     smooth = cv2.GaussianBlur(small, (0, 0), 2.0)
     dxx = cv2.Sobel(smooth, cv2.CV_32F, 2, 0, ksize=3)
     dyy = cv2.Sobel(smooth, cv2.CV_32F, 0, 2, ksize=3)
     dxy = cv2.Sobel(smooth, cv2.CV_32F, 1, 1, ksize=3)
     strength = -(dxx * dyy - dxy * dxy)
+    strength[blocked] = 0.0
     peak = cv2.dilate(strength, np.ones((7, 7), np.uint8))
-    ys, xs = np.nonzero((strength >= peak) & (strength > 0.15 * float(strength.max())))
-    if len(xs) == 0:
-        return np.zeros((0, 2))
-    small_px = np.column_stack([xs, ys]).astype(np.float64)
-    raw = small_px * 4.0 + 1.5 + np.array([x0, y0])
-    return _refine_given_corners(image, raw, drop_failed=True)
+    top = float(strength.max())
+
+    def raw(ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+        return np.column_stack([xs, ys]).astype(np.float64) * 4.0 + 1.5 + np.array([x0, y0])
+
+    clipped_px, ink_px = raw(*np.nonzero(clipped)), raw(*np.nonzero(ink & ~clipped))
+    if top <= 0:
+        return Saddles(np.zeros((0, 2)), clipped_px, ink_px)
+    ys, xs = np.nonzero((strength >= peak) & (strength > 0.15 * top))
+    return Saddles(_refine_given_corners(image, raw(ys, xs), drop_failed=True), clipped_px, ink_px)
 
 
 def _refine_given_corners(
@@ -340,9 +599,13 @@ def _typical_spacing(points: np.ndarray) -> float:
 
 
 def _sort_around(points: np.ndarray) -> np.ndarray:
+    return points[_around(points)]
+
+
+def _around(points: np.ndarray) -> np.ndarray:
+    """Indices that sort ``points`` (N,2) by angle around their centre."""
     c = points.mean(axis=0)
-    angles = np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0])
-    return points[np.argsort(angles)]
+    return np.argsort(np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0]))
 
 
 def _area(poly: np.ndarray) -> float:
@@ -363,34 +626,6 @@ def _inside(point: np.ndarray, poly: np.ndarray) -> bool:
         )
         > 0
     )
-
-
-def _uniform_inside(image: np.ndarray, quad: np.ndarray) -> bool:
-    """Points inside near the corners have one colour; points across the edges (the four
-    edge neighbours) the other."""
-    c = quad.mean(axis=0)
-    inner = quad + 0.2 * (c - quad)
-    mids = 0.5 * (quad + np.roll(quad, -1, axis=0))
-    outer = mids + 0.25 * (mids - c)
-    red = image[..., 2]
-    h, w = red.shape
-
-    def sample(pts: np.ndarray) -> np.ndarray | None:
-        ij = np.round(pts).astype(int)
-        if (
-            np.any(ij[:, 0] < 0)
-            or np.any(ij[:, 1] < 0)
-            or np.any(ij[:, 0] >= w)
-            or np.any(ij[:, 1] >= h)
-        ):
-            return None
-        return red[ij[:, 1], ij[:, 0]].astype(np.float64)
-
-    a, b = sample(inner), sample(outer)
-    if a is None or b is None:
-        return False
-    contrast = abs(a.mean() - b.mean())
-    return bool(contrast > 40 and np.ptp(a) < 0.5 * contrast and np.ptp(b) < 0.5 * contrast)
 
 
 def _order_square(square: np.ndarray, camera: CameraModel) -> np.ndarray:
@@ -438,6 +673,10 @@ def _grow_lattice(
     if fit is None:
         raise CalibrationError(
             "the chessboard around the crosshair could not be followed (too few corners)"
+            + (
+                _spoilt_corners(image, camera, H, np.array([0.5, 0.5]))
+                or "; take the frame at another spot or give the square's corners with --corners"
+            )
         )
     return fit.H_normalized_lattice
 
@@ -543,6 +782,7 @@ def _rig_with(
 __all__ = [
     "TopDownCalibration",
     "calibrate_topdown",
+    "camera_over_floor",
     "chessboard_saddles",
     "find_crosshair_square",
     "find_laser_seed",
