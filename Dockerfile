@@ -12,7 +12,9 @@ COPY groundgazer ./groundgazer
 COPY labeler ./labeler
 COPY server ./server
 COPY static ./static
-RUN pip install . \
+RUN apt-get update && apt-get install -y --no-install-recommends libturbojpeg0 \
+    && rm -rf /var/lib/apt/lists/* \
+    && pip install . \
     && useradd --create-home --uid 1000 groundgazer \
     && mkdir -p /data && chown groundgazer /data
 

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from groundgazer.errors import ImageTooLarge, SourceError, SourceGone
+from groundgazer.jpeg import DecodedRegion, PixelBox, decode_jpeg, decode_jpeg_region, is_jpeg
 from groundgazer.poses import rounded_time
 
 if TYPE_CHECKING:
@@ -61,6 +62,19 @@ class SourceFrame:
     def __post_init__(self) -> None:
         # frame / fps is 10.319999999999999 in binary: keep the microsecond every file writes
         object.__setattr__(self, "t", rounded_time(float(self.t)))
+
+    def decoded(self, region: PixelBox | None) -> DecodedRegion | np.ndarray | None:
+        """What ``Localizer.process`` takes for ``region`` (``Localizer.wanted_region()``): the
+        decoded image when there is one, else the region decoded from the JPEG bytes (None:
+        unreadable)."""
+        if self.image is not None:
+            return self.image
+        if self.encoded is None or not is_jpeg(self.encoded):
+            return None
+        size = image_size(self.encoded)
+        if size is None:
+            return None
+        return decode_jpeg_region(self.encoded, region, frame_size=size)
 
 
 # A decoded frame is width x height x 3 bytes: 50 Mpx is 150 MB, eight times a 1920x1200
@@ -148,6 +162,8 @@ def decode_image(data: bytes, *, max_pixels: int = MAX_FRAME_PIXELS) -> np.ndarr
         return None
     if check_image_pixels(data, max_pixels=max_pixels) is None:
         return None  # no header to read the size from: not decoded either
+    if is_jpeg(data):
+        return decode_jpeg(data)  # TurboJPEG: less than half cv2.imdecode's time (jpeg.py)
     buffer = np.frombuffer(data, dtype=np.uint8)
     image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
     if image is None or image.ndim != 3 or image.shape[2] != 3:

@@ -20,6 +20,8 @@ import numpy as np
 from groundgazer.camera import CameraModel
 from groundgazer.cvcompat import as_cv_points, points2
 from groundgazer.geometry import apply_homography
+from groundgazer.jpeg import PixelBox
+from groundgazer.localize.regions import require_inside
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.005)
 QUADRANT_OFFSET = 0.15  # quadrant test points at +-0.15 squares along both lattice axes
@@ -166,10 +168,13 @@ def refine_corners(
     *,
     max_shift_frac: float,
     min_contrast: float,
+    readable: PixelBox | None = None,
 ) -> tuple[RefinedCorners, np.ndarray]:
     """cornerSubPix each candidate on a red-channel patch; keep X-corners that did not wander.
 
     Returns the accepted corners and the ``(N,)`` bool acceptance mask over the candidates.
+    ``readable``: the only pixels of ``image_bgr`` that were decoded (None: all of them); a
+    patch or quadrant point outside it raises ``OutsideRegion``.
     """
     h, w = image_bgr.shape[:2]
     n = len(candidates.lattice)
@@ -182,6 +187,7 @@ def refine_corners(
         x1, y1 = int(np.floor(u)) + margin + 2, int(np.floor(v)) + margin + 2
         if x0 < 0 or y0 < 0 or x1 > w or y1 > h:
             continue
+        require_inside(readable, PixelBox(x0, y0, x1, y1))
         patch = np.ascontiguousarray(image_bgr[y0:y1, x0:x1, 2])
         start = np.array([[[u - x0, v - y0]]], dtype=np.float32)
         out = cv2.cornerSubPix(patch, start.copy(), (half, half), (-1, -1), _SUBPIX_CRITERIA)
@@ -194,6 +200,7 @@ def refine_corners(
         return RefinedCorners.empty(), accepted
     delta = refined[accepted] - candidates.predicted_px[accepted]
     quads = candidates.quadrants_px[accepted] + delta[:, None, :]
+    require_inside(readable, PixelBox.covering(np.round(quads), margin=0, size=(w, h)))
     bgr = _sample_bgr(image_bgr, quads.reshape(-1, 2)).reshape(-1, 4, 3)
     saddle, dark_vote, dark_bgr, bright_bgr = _saddle_test(
         bgr, candidates.lattice[accepted], min_contrast=min_contrast
@@ -356,6 +363,7 @@ def refiner(
     window_frac: float,
     window_px: tuple[int, int],
     min_contrast: float,
+    readable: PixelBox | None = None,
 ) -> RefineFn:
     """``refine(idx, px5, max_shift_frac, offsets)`` for ``grow_corners``: candidates from each
     corner and its quadrant points ``(N,5,2)`` px (test points ``offsets`` squares out, None:
@@ -371,7 +379,12 @@ def refiner(
             lattice_idx, px5, window_frac=window_frac, window_px=window_px, offsets=offsets
         )
         refined, _ = refine_corners(
-            image_bgr, candidates, camera, max_shift_frac=max_shift_frac, min_contrast=min_contrast
+            image_bgr,
+            candidates,
+            camera,
+            max_shift_frac=max_shift_frac,
+            min_contrast=min_contrast,
+            readable=readable,
         )
         return refined
 

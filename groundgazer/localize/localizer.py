@@ -28,6 +28,7 @@ import numpy as np
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
+from groundgazer.jpeg import DecodedRegion, PixelBox
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.identity import (
     ColourRule,
@@ -40,6 +41,7 @@ from groundgazer.localize.identity import (
 from groundgazer.localize.markers import MarkerDetection, detect_markers
 from groundgazer.localize.measure import FrameMeasurement, RigRegions, measure_frame
 from groundgazer.localize.motion import MotionLimits
+from groundgazer.localize.regions import OutsideRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.localize.tracking import Tracker
 from groundgazer.poses import Pose, PoseReason, PoseStatus, rounded_time
@@ -49,6 +51,10 @@ log = logging.getLogger(__name__)
 
 DEFAULT_FPS = 25.0 / 3.0
 SIGMA_MM_DECIMALS, SIGMA_DEG_DECIMALS = 4, 5  # 0.1 um, 0.01 millidegree: no float noise in JSON
+# Corner patches reach beyond the lattice window: a cornerSubPix patch is up to 20 + 20 + 5 px
+# from its corner and the quadrant test points 0.21 squares; a region decode adds this much
+# around the windows (a patch beyond it makes the frame decode whole, never read stale pixels)
+CORNER_MARGIN_PX = 64
 
 
 class Localizer:
@@ -79,6 +85,22 @@ class Localizer:
         self._warned_size = False
         self._last_t: float | None = None
         self._warned_time = False
+        # what a region decode must hold (wanted_region); the canvas regions are pasted into
+        size = rig.camera.size
+        windows = self.regions.windows_box
+        self._tracking_box = (
+            None
+            if windows is None
+            else PixelBox(
+                windows.x0 - CORNER_MARGIN_PX,
+                windows.y0 - CORNER_MARGIN_PX,
+                windows.x1 + CORNER_MARGIN_PX,
+                windows.y1 + CORNER_MARGIN_PX,
+            ).clipped(size)
+        )
+        self._marker_box = self.regions.markers.pixel_box()
+        self._last_measured = False
+        self._canvas: np.ndarray | None = None
 
     # ------------------------------------------------------------------ public
     @property
@@ -86,32 +108,83 @@ class Localizer:
         """The current frame of reference is the world."""
         return self.tracker.anchored
 
+    def wanted_region(self) -> PixelBox | None:
+        """The raw pixels the next frame's measurement reads, if tracking goes on: the lattice
+        window, the arm strips and the corner patches around them, with the marker view when
+        the next frame searches for a marker anyway.  None (the whole frame) for the first
+        frame and after a frame without a measurement.  A decoder may return more (whole
+        MCUs); a frame that turns out to need more is decoded whole (``DecodedRegion.full``)."""
+        if not self._last_measured or self._tracking_box is None:
+            return None
+        if not self.tracker.searches_next():
+            return self._tracking_box
+        if self._marker_box is None:
+            return None
+        return self._tracking_box.union(self._marker_box)
+
     def process(
-        self, image: np.ndarray | None, *, t: float | None = None, frame: int | None = None
+        self,
+        image: np.ndarray | DecodedRegion | None,
+        *,
+        t: float | None = None,
+        frame: int | None = None,
     ) -> FrameResult:
-        """Localize one frame (BGR uint8 HxWx3, or None for an unreadable frame)."""
+        """Localize one frame: BGR uint8 HxWx3, a ``DecodedRegion`` of one (best: of the box
+        ``wanted_region()`` named), or None for an unreadable frame."""
         total_start = time.perf_counter()
         frame = len(self._poses) if frame is None else int(frame)
         t = rounded_time(frame / DEFAULT_FPS if t is None else float(t))
         self._check_time(frame, t)
-        if not _usable_image(image, self.rig):
-            self._warn_unusable(image, frame)
+        pixels = self._frame_pixels(image)
+        self._last_measured = False
+        if pixels is None:
+            self._warn_unusable(image.image if isinstance(image, DecodedRegion) else image, frame)
             pose = Pose(frame, t, None, None, None, PoseStatus.UNREADABLE, self.anchored, None)
             return self._finish(FrameResult(pose=pose), total_start)
-        assert image is not None
         recent = np.mean(self._recent_px, axis=0) if self._recent_px else None
-        m = measure_frame(
-            image,
+        timings: dict[str, float] = {}
+        try:
+            m = self._measure(pixels, recent)
+        except OutsideRegion:
+            if pixels.whole(timings) is None:  # the region decoded, the rest of the scan not
+                pose = Pose(frame, t, None, None, None, PoseStatus.UNREADABLE, self.anchored, None)
+                return self._finish(FrameResult(pose=pose, timings_ms=timings), total_start)
+            m = self._measure(pixels, recent)
+        timings.update(m.timings_ms)
+        self._last_measured = m.measured
+        if not m.measured:
+            return self._finish(self._unmeasured(pixels, frame, t, m, timings), total_start)
+        return self._finish(self._measured(pixels, frame, t, m, timings), total_start)
+
+    def _measure(self, pixels: _FramePixels, recent: np.ndarray | None) -> FrameMeasurement:
+        return measure_frame(
+            pixels.image,
             self.rig,
             self.regions,
             self.config,
             square_m=self.floor.square_size_m,
             fallback_crosshair_px=recent,
+            readable=pixels.readable,
         )
-        timings = dict(m.timings_ms)
-        if not m.measured:
-            return self._finish(self._unmeasured(image, frame, t, m, timings), total_start)
-        return self._finish(self._measured(image, frame, t, m, timings), total_start)
+
+    def _frame_pixels(self, image: np.ndarray | DecodedRegion | None) -> _FramePixels | None:
+        """A whole frame as it is; a region pasted into this localizer's frame-sized canvas (the
+        stages index raw pixels), whose pixels outside the region are never read."""
+        if not isinstance(image, DecodedRegion):
+            return _FramePixels(image, None, None) if _usable_image(image, self.rig) else None
+        if tuple(image.frame_size) != self.rig.camera.size:
+            return None
+        if image.is_whole:
+            return (
+                _FramePixels(image.image, None, None)
+                if _usable_image(image.image, self.rig)
+                else None
+            )
+        w, h = self.rig.camera.size
+        if self._canvas is None:
+            self._canvas = np.zeros((h, w, 3), dtype=np.uint8)
+        self._canvas[image.box.slices] = image.image
+        return _FramePixels(self._canvas, image.box, image)
 
     def revised_poses(self) -> list[Pose]:
         """All poses so far, those of anchored segments moved into the world (offline use)."""
@@ -124,7 +197,7 @@ class Localizer:
     # ---------------------------------------------------------- measured frame
     def _measured(
         self,
-        image: np.ndarray,
+        pixels: _FramePixels,
         frame: int,
         t: float,
         m: FrameMeasurement,
@@ -139,8 +212,10 @@ class Localizer:
 
         def find_marker() -> GridAlignment | None:
             start = time.perf_counter()
-            detections, alignment = self._marker_alignment(image, m, observation)
-            timings["markers"] = (time.perf_counter() - start) * 1000
+            detections, alignment = self._marker_alignment(pixels, m, observation, timings)
+            timings["markers"] = (time.perf_counter() - start) * 1000 - timings.get(
+                "whole_decode", 0.0
+            )
             found.append(detections)
             return alignment
 
@@ -198,13 +273,15 @@ class Localizer:
 
     # ---------------------------------------------------------------- markers
     def _marker_alignment(
-        self, image: np.ndarray, m: FrameMeasurement, obs: Observation
+        self,
+        pixels: _FramePixels,
+        m: FrameMeasurement,
+        obs: Observation,
+        timings: dict[str, float],
     ) -> tuple[tuple[MarkerDetection, ...], GridAlignment | None]:
         assert m.homography is not None
         s = self.floor.square_size_m
-        detections = tuple(
-            detect_markers(image, floor=self.floor, rig=self.rig, window=self.regions.markers)
-        )
+        detections = self._detect_markers(pixels, timings)
         world = ColourRule(floor=self.floor)
         alignments = []
         for detection in detections:
@@ -223,10 +300,23 @@ class Localizer:
             best = None
         return detections, best
 
+    def _detect_markers(
+        self, pixels: _FramePixels, timings: dict[str, float]
+    ) -> tuple[MarkerDetection, ...]:
+        """The markers in the marker view; the whole frame is decoded first if the region
+        does not hold the view (none found if even that fails)."""
+        if not pixels.holds(self._marker_box) and pixels.whole(timings) is None:
+            return ()
+        return tuple(
+            detect_markers(
+                pixels.image, floor=self.floor, rig=self.rig, window=self.regions.markers
+            )
+        )
+
     # --------------------------------------------------------- unmeasured frame
     def _unmeasured(
         self,
-        image: np.ndarray,
+        pixels: _FramePixels,
         frame: int,
         t: float,
         m: FrameMeasurement,
@@ -235,10 +325,8 @@ class Localizer:
         """No lattice or no crosshair: a bounded prediction, or nothing."""
         reason = m.failure
         start = time.perf_counter()
-        markers = tuple(
-            detect_markers(image, floor=self.floor, rig=self.rig, window=self.regions.markers)
-        )
-        timings["markers"] = (time.perf_counter() - start) * 1000
+        markers = self._detect_markers(pixels, timings)
+        timings["markers"] = (time.perf_counter() - start) * 1000 - timings.get("whole_decode", 0)
         if any(d.marker is not None for d in markers):
             reason = PoseReason.MARKER_ONLY
         anchored = self.anchored
@@ -301,6 +389,34 @@ class Localizer:
             self.rig.camera.width,
             self.rig.camera.height,
         )
+
+
+class _FramePixels:
+    """One frame's pixels while it is processed: ``image`` frame-sized BGR, of which only
+    ``readable`` was decoded (None: all); ``whole()`` decodes the rest when a stage needs it."""
+
+    def __init__(
+        self, image: np.ndarray, readable: PixelBox | None, region: DecodedRegion | None
+    ) -> None:
+        self.image = image
+        self.readable = readable
+        self.region = region
+
+    def holds(self, box: PixelBox | None) -> bool:
+        return self.readable is None or (box is not None and self.readable.contains(box))
+
+    def whole(self, timings: dict[str, float]) -> np.ndarray | None:
+        """Decode the whole frame (timed as ``whole_decode``); None if it does not decode."""
+        if self.readable is None:
+            return self.image
+        assert self.region is not None
+        start = time.perf_counter()
+        image = self.region.full()
+        timings["whole_decode"] = (time.perf_counter() - start) * 1000
+        if image is None or image.shape != self.image.shape or image.dtype != np.uint8:
+            return None
+        self.image, self.readable = image, None
+        return image
 
 
 def _usable_image(image: np.ndarray | None, rig: Rig) -> bool:

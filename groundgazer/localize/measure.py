@@ -7,14 +7,17 @@
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import cv2
 import numpy as np
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import apply_homography
+from groundgazer.jpeg import PixelBox
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.corners import (
     QUADRANT_OFFSET,
@@ -33,7 +36,13 @@ from groundgazer.localize.crosshair import (
 )
 from groundgazer.localize.lattice import LatticeEstimate, estimate_lattice, lattice_mask
 from groundgazer.localize.masking import MarkerMask, marker_mask
-from groundgazer.localize.regions import FloorWindow, arm_strip, square_window, stack_windows
+from groundgazer.localize.regions import (
+    FloorWindow,
+    arm_strip,
+    require_inside,
+    square_window,
+    stack_windows,
+)
 from groundgazer.localize.uncertainty import (
     crosshair_covariance,
     homography_uncertainty,
@@ -71,6 +80,12 @@ class RigRegions:
     square_m: float
     vibration: VibrationModel | None
     sheet_grow_m: float  # how far a marker's sheet reaches beyond its ink (masking.py)
+
+    @cached_property
+    def windows_box(self) -> PixelBox | None:
+        """The raw pixels the lattice window and the arm strips read (not the marker view)."""
+        boxes = [b for b in (self.lattice.pixel_box(), self.arms.pixel_box()) if b is not None]
+        return functools.reduce(PixelBox.union, boxes) if boxes else None
 
     @classmethod
     def build(cls, rig: Rig, floor: FloorMap, config: LocalizerConfig) -> RigRegions:
@@ -185,9 +200,14 @@ def measure_frame(
     *,
     square_m: float,
     fallback_crosshair_px: np.ndarray | None = None,
+    readable: PixelBox | None = None,
 ) -> FrameMeasurement:
-    """Lattice + corners + homography + crosshair for one BGR frame (no prior)."""
+    """Lattice + corners + homography + crosshair for one BGR frame (no prior).
+
+    ``readable``: the only pixels of ``image`` that were decoded (None: the whole frame); a
+    stage that would read outside raises ``regions.OutsideRegion`` before reading them."""
     timings: dict[str, float] = {}
+    require_inside(readable, regions.windows_box)
     start = time.perf_counter()
     window = regions.lattice.sample(image)
     red = window[..., 2]
@@ -208,7 +228,14 @@ def measure_frame(
 
     start = time.perf_counter()
     corners, homography = _corners_and_homography(
-        image, rig, estimate, config, square_m=square_m, sheets=sheets, window=regions.lattice
+        image,
+        rig,
+        estimate,
+        config,
+        square_m=square_m,
+        sheets=sheets,
+        window=regions.lattice,
+        readable=readable,
     )
     timings["corners"] = _ms(start)
     if homography is None or corners is None:
@@ -341,6 +368,7 @@ def _corners_and_homography(
     square_m: float,
     sheets: MarkerMask | None,
     window: FloorWindow,
+    readable: PixelBox | None,
 ) -> tuple[RefinedCorners | None, LatticeHomography | None]:
     """Every corner of the window clear of the laser and of marker sheets, from the coarse
     lattice, grown through the local homography (``corners.grow_corners``)."""
@@ -369,6 +397,7 @@ def _corners_and_homography(
         window_frac=config.corner_window_frac,
         window_px=config.corner_window_px,
         min_contrast=config.saddle_min_contrast,
+        readable=readable,
     )
     corners, homography = grow_corners(
         lattice_idx,

@@ -14,7 +14,20 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from groundgazer.jpeg import PixelBox
 from groundgazer.rig import Rig
+
+
+class OutsideRegion(Exception):
+    """A stage needs pixels outside the frame's decoded region: the frame must be decoded whole.
+
+    Control flow inside ``Localizer.process``, never seen by its callers."""
+
+
+def require_inside(readable: PixelBox | None, box: PixelBox | None) -> None:
+    """OutsideRegion unless ``readable`` (None: the whole frame) holds ``box`` (None: nothing)."""
+    if readable is not None and box is not None and not readable.contains(box):
+        raise OutsideRegion(f"{box} is not inside the decoded {readable}")
 
 
 @dataclass(frozen=True)
@@ -63,6 +76,15 @@ class FloorWindow:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=0,
         )
+
+    def pixel_box(self) -> PixelBox | None:
+        """The raw pixels ``sample`` reads (bilinear: each valid point's pixel and the next
+        ones right and down); None when no point is valid."""
+        xy = self.map1[self.valid].astype(np.int64)  # integer parts of the fixed-point map
+        if not len(xy):
+            return None
+        lo, hi = xy.min(axis=0), xy.max(axis=0) + 2
+        return PixelBox(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
 
     def robot_from_window(self, points_px: np.ndarray) -> np.ndarray:
         """``(N,2)`` window pixels (c, r) -> ``(N,2)`` robot metres."""

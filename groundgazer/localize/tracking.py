@@ -122,6 +122,17 @@ class Tracker:
         """Index of the current segment in ``segments`` (-1 before the first pose)."""
         return len(self.segments) - 1
 
+    def searches_next(self) -> bool:
+        """The next measured frame looks for a marker whatever it shows (no segment yet, an
+        unanchored one, or ``marker_every`` frames since the last search); a frame whose
+        square the motion leaves open searches too, which only its measurement tells."""
+        segment = self.segments[-1] if self.segments else None
+        return (
+            segment is None
+            or not segment.anchored
+            or self._frames_since_marker >= self.marker_every
+        )
+
     def predict(self, t: float) -> Prediction | None:
         """The motion model's pose at ``t`` in the current frame of reference."""
         return self._history.predict(t) if self.segments else None
@@ -148,12 +159,7 @@ class Tracker:
         )
 
         marker = None
-        searched = (
-            segment is None
-            or not segment.anchored
-            or tracked is None
-            or self._frames_since_marker >= self.marker_every
-        )
+        searched = self.searches_next() or tracked is None
         if searched:
             marker = find_marker()
             self._frames_since_marker = 0

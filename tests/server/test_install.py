@@ -29,7 +29,7 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = PROJECT_ROOT / "Dockerfile"
 PAGES = {"/": "index.html", "/label": "label.html", "/score": "score.html"}
 # RUN commands of the Dockerfile that shape the container, not the install (need root there)
-CONTAINER_ONLY_COMMANDS = {"useradd", "mkdir", "chown"}
+CONTAINER_ONLY_COMMANDS = {"useradd", "mkdir", "chown", "apt-get", "rm"}
 
 pytestmark = pytest.mark.slow
 
