@@ -1,32 +1,35 @@
-"""JPEG frames decoded fast, whole or only in a pixel box, with libjpeg-turbo.
+"""JPEG frames decoded whole, or only in a pixel box with libjpeg-turbo's lossless crop.
 
-Measured on the simulator's ``paper`` frames at quality 90 (350 kB, 1920x1200, 4:2:0), one
-core (docs/benchmarks.md, "Decoding only what is read"):
+``decode_jpeg_region`` is what a source hands ``Localizer.process`` for the box
+``Localizer.wanted_region()`` names.  Measured on the simulator's ``paper`` frames at
+quality 90 (350 kB, 1920x1200, 4:2:0; docs/benchmarks.md, "Decoding only what is read"),
+callgrind instructions per decode, CPU medians at load 10-11 on 2 cores in brackets:
 
-- ``cv2.imdecode`` (OpenCV 5's bundled libjpeg-turbo 3.1) takes about 24 ms, of which about
-  8 ms go to its EXIF orientation handling (``IMREAD_IGNORE_ORIENTATION``: 15 ms);
-  PyTurboJPEG on Debian's libturbojpeg (2.1.5) decodes the same bytes to the same pixels
-  (bit-identical, checked in the tests) in about 10-13 ms.  ``decode_jpeg`` therefore uses
-  TurboJPEG, and OpenCV where a JPEG carries EXIF data (its orientation would be applied by
-  OpenCV, not by TurboJPEG) or where PyTurboJPEG or the library is missing.
-- A region decode: Debian 12 ships the TurboJPEG 2 API, which has no partial decode
+- ``cv2.imdecode`` of the whole frame: 58 M (12.0 ms); PyTurboJPEG's whole decode on
+  Debian's libturbojpeg 2.1.5: 60 M (10.8 ms), the same pixels.  Whole frames are
+  therefore decoded by OpenCV (``decode_jpeg``): TurboJPEG is no faster and OpenCV is what
+  every other path uses.
+- A region: Debian 12 ships the TurboJPEG 2 API, which has no partial decode
   (``tj3SetCroppingRegion`` is TurboJPEG 3, libjpeg-turbo >= 3.0, which PyTurboJPEG 2.x
   requires and refuses to load without).  PyTurboJPEG 1.8 offers the lossless crop
   (``tjTransform`` with ``TJXOPT_CROP``): it entropy-decodes the whole scan, re-encodes the
-  box and the box is then decoded: 10 ms for the crop alone, 18 ms for the localizer's box
-  (60 % of the frame: the lattice window spans most of a fisheye frame), 8 ms for a
-  400x300 box.  ``decode_jpeg_region`` therefore crops only boxes below
-  ``CROP_PAYS_FRACTION`` of the frame and decodes larger ones whole.
-- simplejpeg bundles a recent libjpeg-turbo but offers only whole, scaled and grey decodes
-  (11 ms whole); a scaled or grey decode changes the pixels the localizer reads.
+  box, and the box is then decoded.  The localizer's box is 60 % of the frame (the lattice
+  window spans most of a fisheye frame): 98 M (18.1 ms), more than the whole decode; a crop
+  of one MCU, i.e. the entropy pass alone, is 38 M (6.9 ms).  ``decode_jpeg_region``
+  therefore crops only boxes below ``CROP_PAYS_FRACTION`` of the frame and decodes larger
+  ones whole; with this localizer's boxes that is every frame.
+- simplejpeg bundles a recent libjpeg-turbo but offers only whole, scaled and grey decodes;
+  a scaled or grey decode changes the pixels the localizer reads, and so its poses.
 
-The bound is the entropy (Huffman) decoding of the whole scan: a crop or a TurboJPEG 3
-partial decode still entropy-decodes every row above and inside the box (frames without
-restart markers cannot be entered in the middle).
+The bound of any decode of these frames is the entropy (Huffman) decoding of the scan,
+about two thirds of a whole decode: a crop or a TurboJPEG 3 partial decode still
+entropy-decodes every row above and inside the box (a frame without restart markers cannot
+be entered in the middle; with one per MCU row the crop is no faster either).
 
-Cropped pixels are bit-identical to a full decode: the crop is widened by one MCU on each
+Cropped pixels are bit-identical to a whole decode: the crop is widened by one MCU on each
 side that is not the frame's edge, because libjpeg's fancy chroma upsampling reads the
-neighbouring chroma samples, which a crop edge replaces by its own.
+neighbouring chroma samples, which a crop edge replaces by its own.  Without PyTurboJPEG or
+its library every box is decoded whole, so nothing breaks.
 """
 
 from __future__ import annotations
@@ -167,24 +170,14 @@ def jpeg_backend() -> str:
 
 
 # Boxes up to this share of the frame are cropped (the crop's fixed cost is a whole entropy
-# pass); larger ones are decoded whole, which is faster (module docstring).
+# pass); larger ones are decoded whole, which is cheaper (module docstring).
 CROP_PAYS_FRACTION = 0.15
-_EXIF = b"Exif\x00\x00"
 
 
 def decode_jpeg(data: bytes) -> np.ndarray | None:
-    """The whole frame, BGR uint8 (None if the bytes do not decode): TurboJPEG, or OpenCV
-    without it and for JPEGs with EXIF data (so that their orientation is applied as before)."""
-    jpeg = _turbojpeg()
-    if jpeg is not None and _EXIF not in data[:65536]:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # a truncated scan decodes as OpenCV's does: grey rest
-            try:
-                image = jpeg.decode(data)
-            except OSError:
-                return None
-    else:
-        image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    """The whole frame, BGR uint8 (None if the bytes do not decode, truncated ones included):
+    ``cv2.imdecode``, as fast as TurboJPEG's whole decode (module docstring)."""
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if image is None or image.ndim != 3 or image.shape[2] != 3:
         return None
     return image
@@ -218,13 +211,13 @@ def decode_jpeg_region(
         image = decode_jpeg(data)
         if image is None or (image.shape[1], image.shape[0]) != tuple(frame_size):
             return None
-        return DecodedRegion(image, whole, tuple(frame_size), full)
+        return DecodedRegion(image, whole, (whole.width, whole.height), full)
     try:
         crop, inner = _crop_and_decode(jpeg, data, box, frame_size)
     except OSError as exc:  # corrupt or truncated scan, odd header: as a whole frame
         log.debug("region decode failed (%s); decoding the whole frame", exc)
         return decode_jpeg_region(data, None, frame_size=frame_size)
-    return DecodedRegion(crop, inner, tuple(frame_size), full)
+    return DecodedRegion(crop, inner, (whole.width, whole.height), full)
 
 
 def _crop_and_decode(
@@ -232,10 +225,16 @@ def _crop_and_decode(
 ) -> tuple[np.ndarray, PixelBox]:
     """Losslessly crop whole MCUs around ``box`` (one more on each inner side), decode them and
     return the pixels of the aligned box inside, which equal a full decode's."""
-    width, height, subsample, _ = jpeg.decode_header(data)
+    import turbojpeg
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            width, height, subsample, _ = jpeg.decode_header(data)
+        except UserWarning as exc:
+            raise OSError(str(exc)) from None
     if (width, height) != tuple(frame_size):
         raise OSError(f"JPEG is {width}x{height}, expected {frame_size[0]}x{frame_size[1]}")
-    import turbojpeg
 
     mcu_w, mcu_h = turbojpeg.tjMCUWidth[subsample], turbojpeg.tjMCUHeight[subsample]
     # the MCU-aligned box holding ``box``; its pixels are exact

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from groundgazer.errors import ImageTooLarge, SourceError, SourceGone
-from groundgazer.jpeg import DecodedRegion, PixelBox, decode_jpeg, decode_jpeg_region, is_jpeg
+from groundgazer.jpeg import DecodedRegion, PixelBox, decode_jpeg_region, is_jpeg
 from groundgazer.poses import rounded_time
 
 if TYPE_CHECKING:
@@ -162,8 +162,6 @@ def decode_image(data: bytes, *, max_pixels: int = MAX_FRAME_PIXELS) -> np.ndarr
         return None
     if check_image_pixels(data, max_pixels=max_pixels) is None:
         return None  # no header to read the size from: not decoded either
-    if is_jpeg(data):
-        return decode_jpeg(data)  # TurboJPEG: less than half cv2.imdecode's time (jpeg.py)
     buffer = np.frombuffer(data, dtype=np.uint8)
     image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
     if image is None or image.ndim != 3 or image.shape[2] != 3:

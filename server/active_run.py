@@ -26,6 +26,7 @@ import numpy as np
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import SE2
+from groundgazer.jpeg import DecodedRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
@@ -44,7 +45,19 @@ MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
 class LocalizerLike(Protocol):
     """What the run needs of ``groundgazer.localize.Localizer``."""
 
-    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult: ...
+    def process(
+        self, image: np.ndarray | DecodedRegion | None, *, t: float, frame: int
+    ) -> FrameResult: ...
+
+
+def localizer_input(
+    frame: SourceFrame, localizer: LocalizerLike
+) -> np.ndarray | DecodedRegion | None:
+    """What ``localizer.process`` takes for ``frame``: its image, or the region the localizer
+    asks for (``Localizer.wanted_region``) decoded from the frame's JPEG bytes when the source
+    left them undecoded (``SourceFrame.decoded``)."""
+    wanted = getattr(localizer, "wanted_region", None)
+    return frame.decoded(wanted() if wanted is not None else None)
 
 
 OverlayDrawer = Callable[[np.ndarray, FrameResult, Rig], np.ndarray]  # draw_overlay's signature
@@ -235,7 +248,9 @@ class ActiveRun:
         started = time.perf_counter()
         result: FrameResult | None
         try:
-            result = self.localizer.process(frame.image, t=frame.t, frame=frame.index)
+            result = self.localizer.process(
+                localizer_input(frame, self.localizer), t=frame.t, frame=frame.index
+            )
             pose = result.pose
             counters.errors = 0
         except Exception as exc:

@@ -76,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
         for frame in frames:
             if frame.image is None and frame.error:
                 log.warning("frame %d: %s", frame.index, frame.error)
-            localizer.process(frame.image, t=frame.t, frame=frame.index)
+            localizer.process(
+                frame.decoded(localizer.wanted_region()), t=frame.t, frame=frame.index
+            )
     poses = localizer.revised_poses()
     if args.format == "tum":
         write_poses_tum(args.output, poses)

@@ -171,7 +171,9 @@ class Localizer:
         """A whole frame as it is; a region pasted into this localizer's frame-sized canvas (the
         stages index raw pixels), whose pixels outside the region are never read."""
         if not isinstance(image, DecodedRegion):
-            return _FramePixels(image, None, None) if _usable_image(image, self.rig) else None
+            if image is None or not _usable_image(image, self.rig):
+                return None
+            return _FramePixels(image, None, None)
         if tuple(image.frame_size) != self.rig.camera.size:
             return None
         if image.is_whole:
