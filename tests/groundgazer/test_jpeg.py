@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from groundgazer import jpeg
-from groundgazer.jpeg import PixelBox, decode_jpeg, decode_jpeg_region
-from groundgazer.sources import ImageFolderSource
+from groundgazer.jpeg import DecodedRegion, PixelBox, decode_jpeg, decode_jpeg_region
+from groundgazer.sources import ImageFolderSource, SourceFrame
 
 SIZE = (320, 240)  # width, height
 
@@ -116,3 +116,14 @@ def test_pixel_box_covering_and_clipping() -> None:
     assert PixelBox(0, 0, 10, 10).union(PixelBox(5, 5, 20, 12)) == PixelBox(0, 0, 20, 12)
     with pytest.raises(ValueError, match="x0 <= x1"):
         PixelBox(5, 0, 4, 1)
+
+
+def test_a_source_frame_hands_over_its_image_or_decodes_the_region(frame_jpeg) -> None:
+    image, data = frame_jpeg
+    decoded = opencv_decode(data)
+    assert SourceFrame(0, 0.0, decoded, encoded=data).decoded(PixelBox(0, 0, 32, 32)) is decoded
+    box = PixelBox(16, 16, 48, 48)
+    region = SourceFrame(0, 0.0, None, encoded=data).decoded(box)
+    assert isinstance(region, DecodedRegion) and region.box.contains(box)
+    np.testing.assert_array_equal(region.image, decoded[region.box.slices])
+    assert SourceFrame(0, 0.0, None, error="gone").decoded(box) is None
