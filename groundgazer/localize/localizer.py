@@ -212,12 +212,13 @@ class Localizer:
         cov, sigma_deg = self._lattice_sigma(m)
         found: list[tuple[MarkerDetection, ...]] = []
 
+        decoded_before = timings.get("whole_decode", 0.0)  # a whole decode is not a stage's time
+
         def find_marker() -> GridAlignment | None:
             start = time.perf_counter()
             detections, alignment = self._marker_alignment(pixels, m, observation, timings)
-            timings["markers"] = (time.perf_counter() - start) * 1000 - timings.get(
-                "whole_decode", 0.0
-            )
+            decoding = timings.get("whole_decode", 0.0) - decoded_before
+            timings["markers"] = (time.perf_counter() - start) * 1000 - decoding
             found.append(detections)
             return alignment
 
@@ -230,7 +231,11 @@ class Localizer:
             sigma_deg=sigma_deg,
             find_marker=find_marker,
         )
-        timings["identity"] = (time.perf_counter() - start) * 1000 - timings.get("markers", 0.0)
+        timings["identity"] = (
+            (time.perf_counter() - start) * 1000
+            - timings.get("markers", 0.0)
+            - (timings.get("whole_decode", 0.0) - decoded_before)
+        )
         x, y = placed.xy_m
         R = placed.alignment.rotation
         cov_world_mm2 = R @ cov @ R.T * (1000 * s) ** 2
@@ -326,9 +331,11 @@ class Localizer:
     ) -> FrameResult:
         """No lattice or no crosshair: a bounded prediction, or nothing."""
         reason = m.failure
+        decoded_before = timings.get("whole_decode", 0.0)  # a whole decode is not a stage's time
         start = time.perf_counter()
         markers = self._detect_markers(pixels, timings)
-        timings["markers"] = (time.perf_counter() - start) * 1000 - timings.get("whole_decode", 0)
+        decoding = timings.get("whole_decode", 0.0) - decoded_before
+        timings["markers"] = (time.perf_counter() - start) * 1000 - decoding
         if any(d.marker is not None for d in markers):
             reason = PoseReason.MARKER_ONLY
         anchored = self.anchored
@@ -414,7 +421,7 @@ class _FramePixels:
         assert self.region is not None
         start = time.perf_counter()
         image = self.region.full()
-        timings["whole_decode"] = (time.perf_counter() - start) * 1000
+        timings["whole_decode"] = (time.perf_counter() - start) * 1000  # once a frame at most
         if image is None or image.shape != self.image.shape or image.dtype != np.uint8:
             return None
         self.image, self.readable = image, None
