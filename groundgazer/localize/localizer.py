@@ -98,7 +98,8 @@ class Localizer:
                 windows.y1 + CORNER_MARGIN_PX,
             ).clipped(size)
         )
-        self._marker_box = self.regions.markers.pixel_box()
+        markers = self.regions.markers.pixel_box()
+        self._marker_box = markers.clipped(size) if markers is not None else None
         self._last_measured = False
         self._canvas: np.ndarray | None = None
 

@@ -207,7 +207,9 @@ def measure_frame(
     ``readable``: the only pixels of ``image`` that were decoded (None: the whole frame); a
     stage that would read outside raises ``regions.OutsideRegion`` before reading them."""
     timings: dict[str, float] = {}
-    require_inside(readable, regions.windows_box)
+    if readable is not None and regions.windows_box is not None:
+        # a bilinear read one past the frame's last pixel is the border constant either way
+        require_inside(readable, regions.windows_box.clipped((image.shape[1], image.shape[0])))
     start = time.perf_counter()
     window = regions.lattice.sample(image)
     red = window[..., 2]

@@ -79,7 +79,8 @@ class FloorWindow:
 
     def pixel_box(self) -> PixelBox | None:
         """The raw pixels ``sample`` reads (bilinear: each valid point's pixel and the next
-        ones right and down); None when no point is valid."""
+        ones right and down, which may be one past the frame's edge); None when no point is
+        valid."""
         xy = self.map1[self.valid].astype(np.int64)  # integer parts of the fixed-point map
         if not len(xy):
             return None
