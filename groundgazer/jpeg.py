@@ -176,7 +176,7 @@ CROP_PAYS_FRACTION = 0.15
 
 def decode_jpeg(data: bytes) -> np.ndarray | None:
     """The whole frame, BGR uint8 (None if the bytes do not decode, truncated ones included):
-    ``cv2.imdecode``, as fast as TurboJPEG's whole decode (module docstring)."""
+    ``cv2.imdecode``, the instructions of TurboJPEG's whole decode (module docstring)."""
     image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if image is None or image.ndim != 3 or image.shape[2] != 3:
         return None
