@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from groundgazer.errors import ImageTooLarge, SourceError, SourceGone
+from groundgazer.jpeg import DecodedRegion, PixelBox, decode_jpeg_region, is_jpeg
 from groundgazer.poses import rounded_time
 
 if TYPE_CHECKING:
@@ -64,6 +65,21 @@ class SourceFrame:
     def __post_init__(self) -> None:
         # frame / fps is 10.319999999999999 in binary: keep the microsecond every file writes
         object.__setattr__(self, "t", rounded_time(float(self.t)))
+
+    def decoded(self, region: PixelBox | None) -> DecodedRegion | np.ndarray | None:
+        """What ``Localizer.process`` takes for ``region`` (``Localizer.wanted_region()``): the
+        decoded image when there is one, else the region decoded from the JPEG bytes (None:
+        unreadable)."""
+        if self.image is not None:
+            return self.image
+        if self.encoded is None:
+            return None
+        if not is_jpeg(self.encoded):  # PNG and the rest: no region decode, the whole image
+            return decode_image(self.encoded)
+        size = image_size(self.encoded)
+        if size is None:
+            return None
+        return decode_jpeg_region(self.encoded, region, frame_size=size)
 
 
 # A decoded frame is width x height x 3 bytes: 50 Mpx is 150 MB, eight times a 1920x1200

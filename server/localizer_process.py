@@ -53,9 +53,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from groundgazer.jpeg import DecodedRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.rig import Rig
-from groundgazer.sources import SourceFrame, decode_image
+from groundgazer.sources import SourceFrame
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +80,19 @@ def warm_up() -> None:
 class LocalizerLike(Protocol):
     """What a run needs of ``groundgazer.localize.Localizer``."""
 
-    def process(self, image: np.ndarray | None, *, t: float, frame: int) -> FrameResult: ...
+    def process(
+        self, image: np.ndarray | DecodedRegion | None, *, t: float, frame: int
+    ) -> FrameResult: ...
+
+
+def localizer_input(
+    frame: SourceFrame, localizer: LocalizerLike
+) -> np.ndarray | DecodedRegion | None:
+    """What ``localizer.process`` takes for ``frame``: its image, or, when the source left it
+    encoded, the region the localizer asks for (``Localizer.wanted_region``; fakes ask for
+    none: the whole frame) decoded from its bytes (``SourceFrame.decoded``)."""
+    wanted = getattr(localizer, "wanted_region", None)
+    return frame.decoded(wanted() if wanted is not None else None)
 
 
 class FrameLocalizer(Protocol):
@@ -111,7 +124,9 @@ class InProcessLocalizer:
         return os.getpid()
 
     def localize(self, frame: SourceFrame) -> FrameResult:
-        return self.localizer.process(frame.image, t=frame.t, frame=frame.index)
+        return self.localizer.process(
+            localizer_input(frame, self.localizer), t=frame.t, frame=frame.index
+        )
 
     def reset(self) -> None:
         self.localizer = self.make()
@@ -335,11 +350,12 @@ def _child_main(
             continue
         _, index, t, kind, payload = message
         try:
-            image: np.ndarray | None
+            image: np.ndarray | DecodedRegion | None
             if kind == "shm":
                 image = np.ndarray(shape, dtype=np.uint8, buffer=ring[payload].buf)
             elif kind == "encoded":
-                image = decode_image(payload)
+                encoded = SourceFrame(index, t, None, encoded=payload)
+                image = localizer_input(encoded, localizer)
             else:
                 image = payload
             result = localizer.process(image, t=t, frame=index)

@@ -125,7 +125,9 @@ def localize_recording(
         for frame in frames:
             if frame.image is None and frame.error:
                 log.warning("frame %d: %s", frame.index, frame.error)
-            localizer.process(frame.image, t=frame.t, frame=frame.index)
+            localizer.process(
+                frame.decoded(localizer.wanted_region()), t=frame.t, frame=frame.index
+            )
     return localizer.revised_poses()
 
 
