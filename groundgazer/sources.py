@@ -28,6 +28,7 @@ import numpy as np
 
 from groundgazer.errors import ImageTooLarge, SourceError, SourceGone
 from groundgazer.poses import rounded_time
+from groundgazer.simcache import SimFrameCache
 
 if TYPE_CHECKING:
     from groundgazer.floor import FloorMap
@@ -391,119 +392,16 @@ class CameraSource(FrameSource):
         self._capture.release()
 
 
-class SimFrameCache:
-    """A simulated drive's frames rendered once, in a background thread, into JPEG files.
-
-    The simulator needs ~0.5 s per 1920x1200 frame; a live demo wants 8.33 frames/s.
-    Frames land in ``folder/000123.jpg`` (written atomically, so several processes may
-    share a folder); ``get(k)`` waits until frame ``k`` exists.  The renderer works
-    while at least one source uses the cache (``acquire``/``release``) and resumes where
-    it stopped.  A cached frame has one more JPEG round trip (quality ``quality``) than
-    ``Simulator.render(k)``.
-    """
-
-    _registry: dict[Path, SimFrameCache] = {}
-    _registry_lock = threading.Lock()
-
-    def __init__(self, simulator, folder: Path, *, quality: int = 95):
-        self.simulator = simulator
-        self.folder = Path(folder)
-        self.quality = quality
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.count = len(simulator)
-        self._have = {k for k in range(self.count) if self._path(k).is_file()}
-        self._cond = threading.Condition()
-        self._users = 0
-        self._thread: threading.Thread | None = None
-        self.error: str | None = None
-        self.render_s: list[float] = []  # seconds per rendered frame (for the demo's numbers)
-
-    @classmethod
-    def shared(cls, simulator, folder: Path, *, quality: int = 95) -> SimFrameCache:
-        """The one cache object of ``folder`` in this process, acquired for the caller."""
-        folder = Path(folder).resolve()
-        with cls._registry_lock:
-            cache = cls._registry.get(folder)
-            if cache is None:
-                cache = cls._registry[folder] = cls(simulator, folder, quality=quality)
-        cache.acquire()
-        return cache
-
-    def _path(self, k: int) -> Path:
-        return self.folder / f"{k:06d}.jpg"
-
-    @property
-    def complete(self) -> bool:
-        with self._cond:
-            return len(self._have) == self.count
-
-    @property
-    def rendered(self) -> int:
-        with self._cond:
-            return len(self._have)
-
-    def acquire(self) -> None:
-        with self._cond:
-            self._users += 1
-            if len(self._have) < self.count and (
-                self._thread is None or not self._thread.is_alive()
-            ):
-                self._thread = threading.Thread(
-                    target=self._render_missing, name="gg-sim-cache", daemon=True
-                )
-                self._thread.start()
-
-    def release(self) -> None:
-        with self._cond:
-            self._users = max(0, self._users - 1)
-            self._cond.notify_all()
-
-    def _render_missing(self) -> None:
-        for k in range(self.count):
-            with self._cond:
-                if self._users == 0:
-                    return
-                if k in self._have:
-                    continue
-            try:
-                started = time.perf_counter()
-                image = self.simulator.render(k)
-                ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
-                if not ok:
-                    raise SourceError("cannot encode a simulated frame as JPEG")
-                tmp = self.folder / f".{k:06d}.{threading.get_ident()}.tmp"
-                tmp.write_bytes(buffer.tobytes())
-                tmp.replace(self._path(k))
-                self.render_s.append(time.perf_counter() - started)
-            except Exception as exc:  # the simulator failed: tell the waiting readers
-                log.exception("simulator frame %d failed", k)
-                with self._cond:
-                    self.error = f"simulator failed on frame {k}: {exc}"
-                    self._cond.notify_all()
-                return
-            with self._cond:
-                self._have.add(k)
-                self._cond.notify_all()
-
-    def get(self, k: int, *, stop: threading.Event | None = None) -> bytes | None:
-        """JPEG bytes of frame ``k``, waiting for the renderer; None if ``stop`` was set meanwhile."""
-        with self._cond:
-            while k not in self._have:
-                if self.error:
-                    raise SourceError(self.error)
-                if stop is not None and stop.is_set():
-                    return None
-                self._cond.wait(0.2)
-        return self._path(k).read_bytes()
-
-
 class SimulatorSource(FrameSource):
     """The simulator as a camera: frames of a drive, optionally paced in real time, looping.
 
-    With ``cache_dir`` the frames are rendered once into a ``SimFrameCache`` under it
-    (keyed by preset, seed, frame count and configuration) and then replayed at the
-    simulator's fps; until the cache is complete, frames come at render speed.
-    Without it every frame is rendered when it is due (render speed, ~2 frames/s).
+    With ``cache_dir`` the frames are rendered once, by another process, into a
+    ``SimFrameCache`` under it (keyed by preset, seed, frame count and configuration) and
+    then replayed at the simulator's fps; until the cache is complete, frames come at render
+    speed.  ``drafts`` (with ``cache_dir``): the first lap plays half-resolution drafts,
+    enlarged (``groundgazer.sim.draft``, ~4x cheaper: camera rate on a free core), while the
+    full frames are rendered behind them; a draft frame has no ``encoded`` bytes.
+    Without a cache every frame is rendered when it is due (render speed, ~2 frames/s).
     ``t`` is the drive's clock (index / fps), also while rendering is slower than that.
     """
 
@@ -522,6 +420,7 @@ class SimulatorSource(FrameSource):
         speedup: float = 1.0,
         cache_dir: str | Path | None = None,
         jpeg_quality: int = 95,
+        drafts: bool = False,
         overrides: dict | None = None,
     ):
         from groundgazer.sim import Simulator
@@ -549,8 +448,10 @@ class SimulatorSource(FrameSource):
                 :12
             ]
             folder = Path(cache_dir) / f"{preset}-seed{seed}-{frames}f-{digest}"
-            self.cache = SimFrameCache.shared(self.simulator, folder, quality=jpeg_quality)
-            self.description += ", cached"
+            self.cache = SimFrameCache.shared(
+                self.simulator, folder, quality=jpeg_quality, drafts=drafts
+            )
+            self.description += ", cached, drafts first" if drafts else ", cached"
 
     def __len__(self) -> int:
         if self.loop:
@@ -558,6 +459,8 @@ class SimulatorSource(FrameSource):
         return len(self.simulator)
 
     def frames(self) -> Iterator[SourceFrame]:
+        from groundgazer.sim.draft import enlarged
+
         assert self.fps is not None
         n = len(self.simulator)
         period = 1.0 / (self.fps * self.speedup)
@@ -569,10 +472,15 @@ class SimulatorSource(FrameSource):
             k = index % n
             encoded = None
             if self.cache is not None:
-                encoded = self.cache.get(k, stop=self._stop)
-                if encoded is None:
+                cached = self.cache.get(k, stop=self._stop)
+                if cached is None:
                     return
-                image = decode_image(encoded)
+                image = decode_image(cached.data)
+                if cached.draft:
+                    if image is not None:
+                        image = enlarged(image, self.simulator.camera.size)
+                else:
+                    encoded = cached.data
             else:
                 image = self.simulator.render(k)
             if self.live:
@@ -715,12 +623,14 @@ def open_source(
     realtime: bool = True,
     sim_loop: bool = True,
     sim_cache_dir: str | Path | None = None,
+    sim_drafts: bool = False,
     sim_overrides: dict | None = None,
     on_event: EventCallback | None = None,
 ) -> FrameSource:
     """Open ``sim`` | ``sim:PRESET`` | ``camera:N`` | ``push`` | an image folder | a video file.
 
-    ``sim_cache_dir``: render the simulated drive once into a frame cache there (see SimFrameCache);
+    ``sim_cache_dir``: render the simulated drive once into a frame cache there (see SimFrameCache),
+    ``sim_drafts``: its first lap as drafts (see SimulatorSource);
     ``sim_overrides``: SimConfig fields to change (e.g. ``{"image_size": (640, 400)}``).
     """
     spec = spec.strip()
@@ -733,6 +643,7 @@ def open_source(
             realtime=realtime,
             loop=sim_loop,
             cache_dir=sim_cache_dir,
+            drafts=sim_drafts,
             overrides=sim_overrides,
         )
     if spec.startswith("camera:"):

@@ -249,6 +249,7 @@ class RunManager:
                 sim_frames=settings.sim_frames,
                 sim_loop=settings.sim_loop,
                 sim_cache_dir=settings.sim_cache_dir if settings.sim_cache else None,
+                sim_drafts=settings.sim_drafts,
                 sim_overrides=_tupled(settings.sim_overrides),
             )
         except GroundGazerError:

@@ -89,6 +89,9 @@ class Settings(BaseSettings):
     sim_cache: bool = (
         True  # render each drive once into data_dir/sim-cache, then loop at the simulator's fps
     )
+    # with sim_cache: play the first lap as half-resolution drafts (camera rate from the first
+    # seconds) while the full frames are rendered behind them (groundgazer.sim.draft)
+    sim_drafts: bool = True
     sim_overrides: dict[str, Any] = Field(
         default_factory=dict
     )  # SimConfig fields, e.g. {"image_size": [640, 400]}

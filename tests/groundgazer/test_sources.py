@@ -131,3 +131,35 @@ def test_a_paced_simulator_can_be_stopped_while_waiting(tmp_path):
     source.close()  # the next frame is 12 s away at 1 % speed
     thread.join(5)
     assert not thread.is_alive() and len(got) == 1
+
+
+def test_a_cache_with_drafts_plays_them_until_the_full_frames_are_rendered(tmp_path, monkeypatch):
+    from groundgazer.sources import SimFrameCache, SimulatorSource
+
+    source = SimulatorSource(
+        frames=3, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=SMALL
+    )
+    first_lap = list(source.frames())
+    cache = source.cache
+    assert cache is not None and cache.drafts
+    for frame in first_lap:  # drafts are enlarged to the camera's size; their bytes are not kept
+        assert frame.image.shape == (400, 640, 3) and frame.error is None
+    assert any(frame.encoded is None for frame in first_lap), "the first lap should play drafts"
+    deadline = time.monotonic() + 120
+    while not cache.complete and cache.error is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert cache.complete, cache.error
+    assert len(cache.draft_cpu_s) == 3 and len(cache.cpu_s) == 3
+    source.close()
+
+    # a later run on the same data dir finds the full frames: no draft at all
+    monkeypatch.setattr(SimFrameCache, "_registry", {})  # as a new process would
+    again = SimulatorSource(
+        frames=3, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=SMALL
+    )
+    replayed = list(again.frames())
+    again.close()
+    truth = again.simulator.render(1).astype(np.float32)
+    assert all(frame.encoded is not None for frame in replayed)
+    assert np.abs(replayed[1].image.astype(np.float32) - truth).mean() < 3.0
+    assert again.cache is not None and again.cache.draft_cpu_s == []
