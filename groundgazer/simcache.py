@@ -200,10 +200,21 @@ def _start_worker(cfg: SimConfig, seed: int, frames: int, draft: bool, niceness:
     from groundgazer.sim import Simulator
     from groundgazer.sim.draft import draft_config
 
+    threading.Thread(
+        target=_exit_with_parent, args=(os.getppid(),), name="gg-parent-watch", daemon=True
+    ).start()
     if niceness:
         os.nice(niceness)
     cv2.setNumThreads(1)  # one core: the other is the localizer's
     _worker_simulator = Simulator(draft_config(cfg) if draft else cfg, seed=seed, frames=frames)
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """End the worker once its parent is gone (killed, or exited while a frame was rendering):
+    a spawned worker would otherwise render on, an orphan holding the parent's stdout open."""
+    while os.getppid() == parent_pid:
+        time.sleep(0.5)
+    os._exit(0)
 
 
 def _render_into(k: int, path: str, quality: int) -> float:

@@ -1,0 +1,224 @@
+"""Demo benchmark: how soon ``groundgazer demo`` on an empty data dir shows poses at camera rate.
+
+    .venv/bin/python bench/demo_bench.py [--seconds 30] [--cpu-frames 8] [--keep DIR]
+
+1. Starts ``groundgazer demo`` (a real uvicorn, default settings: preset paper, 240 frames,
+   1920x1200, drafts first) on a fresh temporary data dir, as a user runs it, and listens on
+   ``/ws/poses`` (the newest running run) as the dashboard does.  Every pose message is
+   stamped with its arrival time since the command was started.  Reports the time to the
+   banner, to /health, to the first pose, and to the end of the first one-second window with
+   at least 8 poses (the drive's 8.33 frames/s), and poses per second over ``--seconds``
+   (and per 5 s).
+2. The poses' accuracy: the stored pose history (``/api/runs/{id}/poses``) against the
+   simulator's truth (frame k of the looping drive is frame k mod 240), anchored poses only.
+3. CPU per frame (``time.process_time`` in this process, one OpenCV thread, median of
+   ``--cpu-frames``): a draft (render + the cache's JPEG + decode + enlarge) and a full frame
+   (render + JPEG), what the demo's worker process spends per frame, independent of load.
+
+The machine's load average is printed before and after: the demo shares the cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from server.testing import free_port  # noqa: E402
+
+RATE_POSES_PER_S = 8  # the drive's 8.33 frames/s, as whole poses in a one-second window
+
+
+def first_camera_rate_s(arrivals_s: list[float], *, window_s: float = 1.0) -> float | None:
+    """End of the first window of ``window_s`` holding at least RATE_POSES_PER_S arrivals."""
+    times = sorted(arrivals_s)
+    for i in range(RATE_POSES_PER_S - 1, len(times)):
+        if times[i] - times[i - RATE_POSES_PER_S + 1] <= window_s:
+            return times[i]
+    return None
+
+
+def listen(url: str, arrivals: list[float], poses: list[dict], started: float, stop) -> None:
+    """Collect pose messages from ``/ws/poses`` until ``stop`` is set (reconnects if refused)."""
+    from websockets.sync.client import connect
+
+    while not stop.is_set():
+        try:
+            with connect(url, open_timeout=5) as ws:
+                while not stop.is_set():
+                    try:
+                        message = json.loads(ws.recv(timeout=0.5))
+                    except TimeoutError:
+                        continue
+                    if message.get("type") == "pose":
+                        arrivals.append(time.monotonic() - started)
+                        poses.append(message)
+        except (OSError, TimeoutError):
+            time.sleep(0.1)
+        except Exception:  # websockets' own errors (InvalidStatus before the run exists, closed)
+            time.sleep(0.1)
+
+
+def run_demo(seconds: float, data_dir: Path) -> dict:
+    port, viser_port = free_port(), free_port()
+    command = [sys.executable, "-m", "groundgazer", "demo", "--port", str(port)]
+    command += ["--viser-port", str(viser_port), "--data-dir", str(data_dir)]
+    base = f"http://127.0.0.1:{port}"
+    started = time.monotonic()
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    arrivals: list[float] = []
+    poses: list[dict] = []
+    stop = threading.Event()
+    result: dict = {}
+    try:
+        assert process.stdout is not None
+        banner = [process.stdout.readline() for _ in range(3)]
+        result["banner_s"] = time.monotonic() - started
+        result["banner"] = "".join(banner).rstrip()
+        output: list[str] = []  # drained, or the server blocks on a full pipe
+        threading.Thread(target=lambda: output.extend(process.stdout), daemon=True).start()
+        while True:
+            try:
+                if httpx.get(f"{base}/health", timeout=2).json().get("runs_active") == 1:
+                    break
+            except httpx.TransportError:
+                pass
+            if process.poll() is not None or time.monotonic() - started > 120:
+                raise RuntimeError("the demo did not come up")
+            time.sleep(0.05)
+        result["health_s"] = time.monotonic() - started
+        ws_url = f"ws://127.0.0.1:{port}/ws/poses"
+        listener = threading.Thread(
+            target=listen, args=(ws_url, arrivals, poses, started, stop), daemon=True
+        )
+        listener.start()
+        while time.monotonic() - started < seconds:
+            time.sleep(0.2)
+        stop.set()
+        listener.join(5)
+        run = httpx.get(f"{base}/api/runs").json()["data"][0]
+        result["stored"] = httpx.get(
+            f"{base}/api/runs/{run['id']}/poses", params={"limit": 100_000}
+        ).json()["data"]
+    finally:
+        process.terminate()
+        process.communicate(timeout=60)
+    result["arrivals"] = arrivals
+    result["poses"] = poses
+    return result
+
+
+def accuracy(stored: list[dict], frames: int) -> dict:
+    """Errors of the anchored stored poses against the demo drive's truth (mm, deg)."""
+    from groundgazer.geometry import wrap_deg
+    from groundgazer.sim import Simulator, preset
+
+    sim = Simulator(preset("paper"), seed=0, frames=frames)
+    errors = []
+    for pose in stored:
+        if pose["x_m"] is None or not pose.get("anchored", True):
+            continue
+        truth = sim.truth(pose["frame"] % frames)
+        errors.append(
+            (
+                abs(pose["x_m"] - truth.x_m) * 1000,
+                abs(pose["y_m"] - truth.y_m) * 1000,
+                abs(wrap_deg(pose["theta_deg"] - truth.theta_deg)),
+            )
+        )
+    e = np.array(errors) if errors else np.zeros((0, 3))
+    with_pose = sum(p["x_m"] is not None for p in stored)
+    return {
+        "frames": len(stored),
+        "with_pose": with_pose,
+        "anchored": len(errors),
+        "mae": e.mean(axis=0) if len(e) else None,
+        "max": e.max(axis=0) if len(e) else None,
+    }
+
+
+def cpu_per_frame(count: int) -> tuple[float, float]:
+    """Median CPU seconds of a draft frame (as the demo plays it) and of a full frame."""
+    import cv2
+
+    from groundgazer.sim import Simulator, preset
+    from groundgazer.sim.draft import draft_config, enlarged
+
+    cv2.setNumThreads(1)
+    full = Simulator(preset("paper"), seed=0, frames=240)
+    draft = Simulator(draft_config(full.cfg), seed=0, frames=240)
+    full.render(0), draft.render(0)  # the rays are computed once per camera
+    draft_s, full_s = [], []
+    quality = [cv2.IMWRITE_JPEG_QUALITY, 95]
+    for k in range(1, count + 1):
+        t0 = time.process_time()
+        data = cv2.imencode(".jpg", draft.render(k), quality)[1]
+        enlarged(cv2.imdecode(data, cv2.IMREAD_COLOR), full.camera.size)
+        t1 = time.process_time()
+        cv2.imencode(".jpg", full.render(k), quality)
+        t2 = time.process_time()
+        draft_s.append(t1 - t0)
+        full_s.append(t2 - t1)
+    return statistics.median(draft_s), statistics.median(full_s)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--cpu-frames", type=int, default=8)
+    parser.add_argument("--keep", type=Path, default=None, help="data dir to use (must be empty)")
+    args = parser.parse_args()
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        data_dir = args.keep or Path(tmp) / "fresh"
+        result = run_demo(args.seconds, data_dir)
+    load_after = os.getloadavg()
+    arrivals = result["arrivals"]
+    rate_s = first_camera_rate_s(arrivals)
+    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} (1 min)")
+    print(f"{result['banner']}")
+    print(f"banner after            {result['banner_s']:6.2f} s")
+    print(f"/health up after        {result['health_s']:6.2f} s")
+    print(f"first pose after        {arrivals[0] if arrivals else float('nan'):6.2f} s")
+    print(
+        f"first second with >= {RATE_POSES_PER_S} poses ends at "
+        + (f"{rate_s:6.2f} s" if rate_s is not None else "never")
+    )
+    window = args.seconds
+    in_window = [a for a in arrivals if a <= window]
+    print(
+        f"poses over the first {window:.0f} s: {len(in_window)} ({len(in_window) / window:.2f}/s)"
+    )
+    bins = [sum(lo <= a < lo + 5 for a in arrivals) / 5 for lo in range(0, int(window), 5)]
+    print("poses/s per 5 s:        " + " ".join(f"{b:5.2f}" for b in bins))
+    acc = accuracy(result["stored"], 240)
+    print(
+        f"stored: {acc['frames']} frames, {acc['with_pose']} with a pose, {acc['anchored']} anchored"
+    )
+    if acc["mae"] is not None:
+        print(
+            "anchored vs truth: MAE x {:.3f} y {:.3f} mm theta {:.3f} deg; "
+            "max x {:.3f} y {:.3f} mm theta {:.3f} deg".format(*acc["mae"], *acc["max"])
+        )
+    if args.cpu_frames:
+        draft_s, full_s = cpu_per_frame(args.cpu_frames)
+        print(
+            f"CPU per frame (median of {args.cpu_frames}, load {os.getloadavg()[0]:.2f}): "
+            f"draft {draft_s * 1000:.0f} ms, full {full_s * 1000:.0f} ms"
+        )
+
+
+if __name__ == "__main__":
+    main()
