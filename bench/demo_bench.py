@@ -50,6 +50,25 @@ def first_camera_rate_s(arrivals_s: list[float], *, window_s: float = 1.0) -> fl
     return None
 
 
+def tree_cpu_s(pid: int) -> tuple[float, float]:
+    """CPU seconds (user + system) so far of process ``pid`` and of its live children (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def stat(path: Path) -> list[str] | None:
+        try:
+            text = path.read_text()
+        except OSError:
+            return None
+        return text[text.rindex(")") + 2 :].split()  # the fields after "pid (comm)"
+
+    own = stat(Path(f"/proc/{pid}/stat"))
+    children = 0.0
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and (fields := stat(entry / "stat")) and fields[1] == str(pid):
+            children += (int(fields[11]) + int(fields[12])) / tick
+    return ((int(own[11]) + int(own[12])) / tick if own else 0.0), children
+
+
 def listen(url: str, arrivals: list[float], poses: list[dict], started: float, stop) -> None:
     """Collect pose messages from ``/ws/poses`` until ``stop`` is set (reconnects if refused)."""
     from websockets.sync.client import connect
@@ -82,6 +101,15 @@ def run_demo(seconds: float, data_dir: Path) -> dict:
     poses: list[dict] = []
     stop = threading.Event()
     result: dict = {}
+    cpu_samples: list[tuple[float, float, float]] = []  # (s since start, demo CPU s, children's)
+
+    def sample_cpu() -> None:
+        while process.poll() is None and not stop.is_set():
+            cpu_samples.append((time.monotonic() - started, *tree_cpu_s(process.pid)))
+            time.sleep(0.25)
+
+    threading.Thread(target=sample_cpu, daemon=True).start()
+    result["cpu_samples"] = cpu_samples
     try:
         assert process.stdout is not None
         banner = [process.stdout.readline() for _ in range(3)]
@@ -95,7 +123,7 @@ def run_demo(seconds: float, data_dir: Path) -> dict:
                     break
             except httpx.TransportError:
                 pass
-            if process.poll() is not None or time.monotonic() - started > 120:
+            if process.poll() is not None or time.monotonic() - started > max(120, seconds):
                 raise RuntimeError("the demo did not come up")
             time.sleep(0.05)
         result["health_s"] = time.monotonic() - started
@@ -149,10 +177,12 @@ def accuracy(stored: list[dict], frames: int) -> dict:
     }
 
 
-def cpu_per_frame(count: int) -> tuple[float, float]:
-    """Median CPU seconds of a draft frame (as the demo plays it) and of a full frame."""
+def cpu_per_frame(count: int) -> dict[str, float]:
+    """Median CPU seconds per frame of each step: the worker's draft (render + JPEG) and full
+    frame (render + JPEG); the server's part of a draft frame (decode + enlarge) and localizing."""
     import cv2
 
+    from groundgazer.localize import Localizer
     from groundgazer.sim import Simulator, preset
     from groundgazer.sim.draft import draft_config, enlarged
 
@@ -160,18 +190,29 @@ def cpu_per_frame(count: int) -> tuple[float, float]:
     full = Simulator(preset("paper"), seed=0, frames=240)
     draft = Simulator(draft_config(full.cfg), seed=0, frames=240)
     full.render(0), draft.render(0)  # the rays are computed once per camera
-    draft_s, full_s = [], []
+    localizer = Localizer(full.rig, full.floor)
     quality = [cv2.IMWRITE_JPEG_QUALITY, 95]
-    for k in range(1, count + 1):
-        t0 = time.process_time()
+    names = (
+        "worker: draft render + JPEG",
+        "server: draft decode + enlarge",
+        "server: localize",
+        "worker: full render + JPEG",
+    )
+    steps: dict[str, list[float]] = {name: [] for name in names}
+    clock = time.process_time
+    for k in range(count):
+        marks = [clock()]
         data = cv2.imencode(".jpg", draft.render(k), quality)[1]
-        enlarged(cv2.imdecode(data, cv2.IMREAD_COLOR), full.camera.size)
-        t1 = time.process_time()
+        marks.append(clock())
+        image = enlarged(cv2.imdecode(data, cv2.IMREAD_COLOR), full.camera.size)
+        marks.append(clock())
+        localizer.process(image, t=k / full.fps, frame=k)
+        marks.append(clock())
         cv2.imencode(".jpg", full.render(k), quality)
-        t2 = time.process_time()
-        draft_s.append(t1 - t0)
-        full_s.append(t2 - t1)
-    return statistics.median(draft_s), statistics.median(full_s)
+        marks.append(clock())
+        for name, seconds in zip(names, np.diff(marks), strict=True):
+            steps[name].append(float(seconds))
+    return {name: statistics.median(values) for name, values in steps.items()}
 
 
 def main() -> None:
@@ -196,6 +237,19 @@ def main() -> None:
         f"first second with >= {RATE_POSES_PER_S} poses ends at "
         + (f"{rate_s:6.2f} s" if rate_s is not None else "never")
     )
+    if rate_s is not None:
+        at, server_cpu, worker_cpu = next(
+            (sample for sample in result["cpu_samples"] if sample[0] >= rate_s),
+            result["cpu_samples"][-1],
+        )
+        print(
+            f"CPU used by then (at {at:.1f} s): demo process {server_cpu:.1f} s, "
+            f"its render worker {worker_cpu:.1f} s"
+        )
+    at, server_cpu, worker_cpu = result["cpu_samples"][-1]
+    print(
+        f"CPU used in {at:.0f} s: demo process {server_cpu:.1f} s, render worker {worker_cpu:.1f} s"
+    )
     window = args.seconds
     in_window = [a for a in arrivals if a <= window]
     print(
@@ -213,11 +267,10 @@ def main() -> None:
             "max x {:.3f} y {:.3f} mm theta {:.3f} deg".format(*acc["mae"], *acc["max"])
         )
     if args.cpu_frames:
-        draft_s, full_s = cpu_per_frame(args.cpu_frames)
-        print(
-            f"CPU per frame (median of {args.cpu_frames}, load {os.getloadavg()[0]:.2f}): "
-            f"draft {draft_s * 1000:.0f} ms, full {full_s * 1000:.0f} ms"
-        )
+        steps = cpu_per_frame(args.cpu_frames)
+        print(f"CPU per frame (median of {args.cpu_frames}, load {os.getloadavg()[0]:.2f}):")
+        for name, seconds in steps.items():
+            print(f"  {name:32s} {seconds * 1000:6.1f} ms")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,8 @@ def register_commands(subparsers: argparse._SubParsersAction, module_names: Sequ
         importlib.import_module(f"groundgazer.cli.{name}").register(subparsers)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: Sequence[str] = COMMAND_MODULES) -> argparse.ArgumentParser:
+    """The parser of ``commands`` (each module's imports come with it: see ``main``)."""
     parser = argparse.ArgumentParser(
         prog="groundgazer",
         description="Millimetre planar localization from a ground-facing camera, a chessboard floor and a laser crosshair.",
@@ -45,12 +46,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"groundgazer {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    register_commands(subparsers, COMMAND_MODULES)
+    register_commands(subparsers, commands)
     return parser
 
 
+def command_named(argv: Sequence[str]) -> str | None:
+    """The command ``argv`` runs, when its first word names one (``groundgazer demo ...``)."""
+    return argv[0] if argv and argv[0] in COMMAND_MODULES else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Only the command that runs is registered: the others' imports (matplotlib for the
+    # floor's sheets, the overlays of check) cost seconds a demo's first frames should have.
+    command = command_named(argv)
+    parser = build_parser((command,) if command else COMMAND_MODULES)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,

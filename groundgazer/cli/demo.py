@@ -1,17 +1,23 @@
 """``groundgazer demo [--port P] [--data-dir D]``: the server plus a looping simulated drive.
 
 No camera needed: a ``sim`` run starts with the server and loops.  The drive's
-frames are rendered once into ``DATA_DIR/sim-cache`` (about 0.5-2 s per 1920x1200
-frame, so the first lap runs at render speed) and then replayed at the simulator's
-8.33 frames/s; a later demo on the same data dir starts at full speed at once.
+frames are rendered once into ``DATA_DIR/sim-cache`` by a worker process, which starts
+before the server does: first every frame as a half-resolution draft (~0.1 s of CPU
+each, enlarged when played: the first lap plays at the simulator's 8.33 frames/s on a
+free core), then the full frames (~0.4 s each) at a lower priority, which replace the
+drafts as they land; a later demo on the same data dir plays full frames at once.
 Opens nothing: it prints the URL of the dashboard.
 """
 
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from groundgazer.cli.serve import add_server_arguments, serve, settings_from_args
+
+if TYPE_CHECKING:
+    from groundgazer.sources import FrameSource
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -45,9 +51,28 @@ def run(args: argparse.Namespace) -> int:
     lines = [
         f"GroundGazer demo: open {url}",
         f"  simulated drive: preset {settings.sim_preset}, {settings.sim_frames} frames, looping",
-        f"  frames are rendered once into {settings.sim_cache_dir} (first lap at render speed)",
+        f"  frames are rendered once into {settings.sim_cache_dir}, by another process;",
+        "  the first lap plays half-resolution drafts while the full frames render behind them"
+        if settings.sim_cache and settings.sim_drafts
+        else "  the first lap plays at render speed",
     ]
     if settings.viser_enabled:
         lines.append(f"  3D view: http://{settings.host}:{settings.viser_port}/")
     lines.append("  Ctrl+C stops it")
-    return serve(settings, banner="\n".join(lines))
+    ahead = render_ahead(settings)
+    try:
+        return serve(settings, banner="\n".join(lines))
+    finally:
+        if ahead is not None:
+            ahead.close()
+
+
+def render_ahead(settings) -> FrameSource | None:
+    """Open the demo drive's frame cache now, so its frames render while the server starts
+    (seconds on a loaded machine); the run opens the same cache (``SimFrameCache.shared``)."""
+    if not settings.sim_cache:
+        return None
+    from groundgazer.sources import open_source
+    from server.runner import sim_source_options
+
+    return open_source("sim", **sim_source_options(settings))

@@ -151,3 +151,23 @@ def _package(tmp_path: Path, files: dict[str, str]) -> Path:
 )
 def test_a_cycle_is_found(tmp_path, files, cycle):
     assert find_cycle(import_graph(_package(tmp_path, files))) == cycle
+
+
+def test_a_command_imports_only_what_it_needs() -> None:
+    """``groundgazer demo`` must not pay for the other commands' imports (matplotlib for the
+    floor sheets costs seconds on a loaded machine, before the demo's first frame)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from groundgazer.cli import main\n"
+        "try:\n    main(['demo', '--help'])\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in ('matplotlib', 'groundgazer.sheets', 'groundgazer.check') "
+        "if m in sys.modules))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=PROJECT_ROOT
+    )
+    assert "usage: groundgazer demo" in result.stdout
+    assert result.stdout.strip().splitlines()[-1] == "[]"
