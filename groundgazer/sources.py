@@ -398,9 +398,10 @@ class SimulatorSource(FrameSource):
     With ``cache_dir`` the frames are rendered once, by another process, into a
     ``SimFrameCache`` under it (keyed by preset, seed, frame count and configuration) and
     then replayed at the simulator's fps; until the cache is complete, frames come at render
-    speed.  ``drafts`` (with ``cache_dir``): the first lap plays half-resolution drafts,
-    enlarged (``groundgazer.sim.draft``, ~4x cheaper: camera rate on a free core), while the
-    full frames are rendered behind them; a draft frame has no ``encoded`` bytes.
+    speed.  ``drafts`` (with ``cache_dir``, cameras of 1 Mpx or more): the first lap plays
+    half-resolution drafts, enlarged (``groundgazer.sim.draft``, ~4x cheaper: camera rate on
+    a free core), while the full frames are rendered behind them; a draft frame has no
+    ``encoded`` bytes.
     Without a cache every frame is rendered when it is due (render speed, ~2 frames/s).
     ``t`` is the drive's clock (index / fps), also while rendering is slower than that.
     """
@@ -443,6 +444,10 @@ class SimulatorSource(FrameSource):
         )
         self._stop = threading.Event()
         self.cache: SimFrameCache | None = None
+        if drafts:
+            from groundgazer.sim.draft import worth_drafting
+
+            drafts = worth_drafting(config)
         if cache_dir is not None:
             digest = hashlib.sha1(repr((config, seed, frames, jpeg_quality)).encode()).hexdigest()[
                 :12

@@ -24,6 +24,15 @@ from groundgazer.sim.presets import SimConfig, resolved_camera
 
 DRAFT_SCALE = 0.5  # of the camera's width and height: a quarter of the pixels
 DRAFT_SUPERSAMPLING = 2  # at most this many samples per axis (a draft pixel covers 2x2)
+# Smaller cameras get no drafts: a 640x400 camera's 320x200 draft is too coarse to localize
+# (no pose at all in tests/server/test_sim_run.py), and its full frames cost ~1/7 of 1920x1200's.
+DRAFT_MIN_CAMERA_PIXELS = 1_000_000
+
+
+def worth_drafting(cfg: SimConfig) -> bool:
+    """Whether ``cfg``'s camera is large enough for drafts (``DRAFT_MIN_CAMERA_PIXELS``)."""
+    camera = resolved_camera(cfg)
+    return camera.width * camera.height >= DRAFT_MIN_CAMERA_PIXELS
 
 
 def draft_config(cfg: SimConfig) -> SimConfig:

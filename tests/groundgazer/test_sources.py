@@ -133,17 +133,32 @@ def test_a_paced_simulator_can_be_stopped_while_waiting(tmp_path):
     assert not thread.is_alive() and len(got) == 1
 
 
+DRAFTED = {"image_size": (1280, 800), "supersampling": 1}  # the smallest camera with drafts (1 Mpx)
+
+
+def test_a_small_camera_gets_no_drafts(tmp_path):
+    from groundgazer.sources import SimulatorSource
+
+    source = SimulatorSource(
+        frames=2, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=SMALL
+    )
+    frames = list(source.frames())
+    source.close()
+    assert source.cache is not None and not source.cache.drafts
+    assert all(frame.encoded is not None for frame in frames)
+
+
 def test_a_cache_with_drafts_plays_them_until_the_full_frames_are_rendered(tmp_path, monkeypatch):
     from groundgazer.sources import SimFrameCache, SimulatorSource
 
     source = SimulatorSource(
-        frames=3, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=SMALL
+        frames=3, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=DRAFTED
     )
     first_lap = list(source.frames())
     cache = source.cache
     assert cache is not None and cache.drafts
     for frame in first_lap:  # drafts are enlarged to the camera's size; their bytes are not kept
-        assert frame.image.shape == (400, 640, 3) and frame.error is None
+        assert frame.image.shape == (800, 1280, 3) and frame.error is None
     assert any(frame.encoded is None for frame in first_lap), "the first lap should play drafts"
     deadline = time.monotonic() + 120
     while not cache.complete and cache.error is None and time.monotonic() < deadline:
@@ -155,7 +170,7 @@ def test_a_cache_with_drafts_plays_them_until_the_full_frames_are_rendered(tmp_p
     # a later run on the same data dir finds the full frames: no draft at all
     monkeypatch.setattr(SimFrameCache, "_registry", {})  # as a new process would
     again = SimulatorSource(
-        frames=3, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=SMALL
+        frames=3, realtime=False, loop=False, cache_dir=tmp_path, drafts=True, overrides=DRAFTED
     )
     replayed = list(again.frames())
     again.close()
