@@ -69,27 +69,6 @@ def default_localizer_factory(rig: Rig, floor: FloorMap) -> LocalizerLike:
     return Localizer(rig, floor)
 
 
-def _tupled(overrides: dict) -> dict:
-    """JSON lists (from GG_SIM_OVERRIDES) -> tuples, as SimConfig's fields are."""
-    return {
-        key: tuple(value) if isinstance(value, list) else value for key, value in overrides.items()
-    }
-
-
-def sim_source_options(settings: Settings) -> dict:
-    """``open_source``'s options for ``sim`` sources, from the settings (one place, so the demo's
-    render-ahead opens the very cache its run reads)."""
-    return {
-        "sim_preset": settings.sim_preset,
-        "sim_seed": settings.sim_seed,
-        "sim_frames": settings.sim_frames,
-        "sim_loop": settings.sim_loop,
-        "sim_cache_dir": settings.sim_cache_dir if settings.sim_cache else None,
-        "sim_drafts": settings.sim_drafts,
-        "sim_overrides": _tupled(settings.sim_overrides),
-    }
-
-
 FRAME_PIXELS_OVER_CAMERA = 4  # a frame may have at most this many times the camera's pixels
 
 
@@ -256,7 +235,7 @@ class RunManager:
             path = checked_path(spec, kind="any", what="source", settings=settings)
             spec = str(path)
         try:
-            return self.source_factory(spec, **sim_source_options(settings))
+            return self.source_factory(spec, **settings.sim_source_options())
         except GroundGazerError:
             raise
         except (ValueError, OSError, OverflowError, cv2.error) as exc:

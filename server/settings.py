@@ -133,6 +133,23 @@ class Settings(BaseSettings):
     def sim_cache_dir(self) -> Path:
         return self.data_dir / "sim-cache"
 
+    def sim_source_options(self) -> dict[str, Any]:
+        """``groundgazer.sources.open_source``'s options for ``sim`` sources (one place, so the
+        demo's render-ahead opens the very frame cache its run reads).  JSON lists of
+        ``GG_SIM_OVERRIDES`` become tuples, as SimConfig's fields are."""
+        return {
+            "sim_preset": self.sim_preset,
+            "sim_seed": self.sim_seed,
+            "sim_frames": self.sim_frames,
+            "sim_loop": self.sim_loop,
+            "sim_cache_dir": self.sim_cache_dir if self.sim_cache else None,
+            "sim_drafts": self.sim_drafts,
+            "sim_overrides": {
+                key: tuple(value) if isinstance(value, list) else value
+                for key, value in self.sim_overrides.items()
+            },
+        }
+
     def run_dir(self, run_id: int) -> Path:
         """Folder of one run's files (rig, floor, kept frames)."""
         return self.runs_dir / str(run_id)

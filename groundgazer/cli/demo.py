@@ -69,10 +69,10 @@ def run(args: argparse.Namespace) -> int:
 
 def render_ahead(settings) -> FrameSource | None:
     """Open the demo drive's frame cache now, so its frames render while the server starts
-    (seconds on a loaded machine); the run opens the same cache (``SimFrameCache.shared``)."""
+    (seconds on a loaded machine; the server's modules are not imported yet); the run opens
+    the same cache (``SimFrameCache.shared``)."""
     if not settings.sim_cache:
         return None
     from groundgazer.sources import open_source
-    from server.runner import sim_source_options
 
-    return open_source("sim", **sim_source_options(settings))
+    return open_source("sim", **settings.sim_source_options())
