@@ -237,6 +237,17 @@ def main() -> None:
         f"first second with >= {RATE_POSES_PER_S} poses ends at "
         + (f"{rate_s:6.2f} s" if rate_s is not None else "never")
     )
+    milestones = {
+        "the banner": result["banner_s"],
+        "/health": result["health_s"],
+        "the first pose": arrivals[0] if arrivals else None,
+    }
+    for name, moment in milestones.items():
+        sample = next((c for c in result["cpu_samples"] if moment and c[0] >= moment), None)
+        if sample is not None:
+            print(
+                f"CPU used by {name}: demo process {sample[1]:.1f} s, render worker {sample[2]:.1f} s"
+            )
     if rate_s is not None:
         at, server_cpu, worker_cpu = next(
             (sample for sample in result["cpu_samples"] if sample[0] >= rate_s),
