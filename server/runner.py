@@ -92,13 +92,6 @@ def default_localizer_factory(rig: Rig, floor: FloorMap) -> FrameLocalizer:
     return LocalizerProcess(Localizer(rig, floor), rig)
 
 
-def _tupled(overrides: dict) -> dict:
-    """JSON lists (from GG_SIM_OVERRIDES) -> tuples, as SimConfig's fields are."""
-    return {
-        key: tuple(value) if isinstance(value, list) else value for key, value in overrides.items()
-    }
-
-
 FRAME_PIXELS_OVER_CAMERA = 4  # a frame may have at most this many times the camera's pixels
 
 
@@ -275,15 +268,7 @@ class RunManager:
             path = checked_path(spec, kind="any", what="source", settings=settings)
             spec = str(path)
         try:
-            return self.source_factory(
-                spec,
-                sim_preset=settings.sim_preset,
-                sim_seed=settings.sim_seed,
-                sim_frames=settings.sim_frames,
-                sim_loop=settings.sim_loop,
-                sim_cache_dir=settings.sim_cache_dir if settings.sim_cache else None,
-                sim_overrides=_tupled(settings.sim_overrides),
-            )
+            return self.source_factory(spec, **settings.sim_source_options())
         except GroundGazerError:
             raise
         except (ValueError, OSError, OverflowError, cv2.error) as exc:

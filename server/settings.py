@@ -89,6 +89,9 @@ class Settings(BaseSettings):
     sim_cache: bool = (
         True  # render each drive once into data_dir/sim-cache, then loop at the simulator's fps
     )
+    # with sim_cache: play the first lap as half-resolution drafts (camera rate from the first
+    # seconds) while the full frames are rendered behind them (groundgazer.sim.draft)
+    sim_drafts: bool = True
     sim_overrides: dict[str, Any] = Field(
         default_factory=dict
     )  # SimConfig fields, e.g. {"image_size": [640, 400]}
@@ -129,6 +132,23 @@ class Settings(BaseSettings):
     @property
     def sim_cache_dir(self) -> Path:
         return self.data_dir / "sim-cache"
+
+    def sim_source_options(self) -> dict[str, Any]:
+        """``groundgazer.sources.open_source``'s options for ``sim`` sources (one place, so the
+        demo's render-ahead opens the very frame cache its run reads).  JSON lists of
+        ``GG_SIM_OVERRIDES`` become tuples, as SimConfig's fields are."""
+        return {
+            "sim_preset": self.sim_preset,
+            "sim_seed": self.sim_seed,
+            "sim_frames": self.sim_frames,
+            "sim_loop": self.sim_loop,
+            "sim_cache_dir": self.sim_cache_dir if self.sim_cache else None,
+            "sim_drafts": self.sim_drafts,
+            "sim_overrides": {
+                key: tuple(value) if isinstance(value, list) else value
+                for key, value in self.sim_overrides.items()
+            },
+        }
 
     def run_dir(self, run_id: int) -> Path:
         """Folder of one run's files (rig, floor, kept frames)."""
