@@ -19,21 +19,13 @@ from dataclasses import replace
 import numpy as np
 
 from groundgazer.calibrate.topdown import calibrate_topdown
-from groundgazer.camera import CameraModel
 from groundgazer.errors import CalibrationError
-from groundgazer.rig import Mount, Rig
-from groundgazer.sim import Simulator, preset
+from groundgazer.rig import Rig
+from groundgazer.sim import Simulator, pinhole_rig, preset
 
-PINHOLE = CameraModel(
-    "pinhole",
-    1920,
-    1200,
-    np.array([[700.0, 0, 959.5], [0, 700.0, 599.5], [0, 0, 1]]),
-    np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
-)
 RIGS: dict[str, dict] = {
     "fisheye": {},
-    "pinhole": dict(camera=PINHOLE, mount=Mount((-0.12, 0.0, 0.25), tilt_deg=25.0)),
+    "pinhole": pinhole_rig(),
 }
 
 

@@ -26,6 +26,7 @@ from groundgazer.sim.presets import (
     SimConfigError,
     default_camera,
     default_mount,
+    pinhole_rig,
     preset,
 )
 from groundgazer.sim.simulator import FrameTruth, Simulator
@@ -38,6 +39,7 @@ __all__ = [
     "Simulator",
     "default_camera",
     "default_mount",
+    "pinhole_rig",
     "preset",
     "write_dataset",
 ]

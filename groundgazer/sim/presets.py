@@ -54,6 +54,20 @@ def default_mount() -> Mount:
     return Mount(position_robot_m=(-0.17, 0.0, 0.22), tilt_deg=33.0)
 
 
+def pinhole_rig() -> dict:
+    """The other lens the tests and benches drive every preset with: ``SimConfig`` overrides
+    for a 1920x1200 pinhole camera (~108 deg horizontal field of view, mild barrel distortion)
+    mounted 0.25 m up and tilted 25 deg, whose view of the floor is smaller than the fisheye's."""
+    camera = CameraModel(
+        model="pinhole",
+        width=1920,
+        height=1200,
+        K=np.array([[700.0, 0.0, 959.5], [0.0, 700.0, 599.5], [0.0, 0.0, 1.0]]),
+        D=np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
+    )
+    return dict(camera=camera, mount=Mount(position_robot_m=(-0.12, 0.0, 0.25), tilt_deg=25.0))
+
+
 @dataclass(frozen=True, eq=False)
 class SimConfig:
     """All simulator parameters.  Lengths in metres, angles in degrees, times in seconds, colours BGR DN."""

@@ -11,14 +11,13 @@ import numpy as np
 import pytest
 
 from groundgazer.calibrate.topdown import calibrate_topdown
-from groundgazer.camera import CameraModel
 from groundgazer.cli import main
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import save_floor
 from groundgazer.geometry import apply_homography, wrap_deg
 from groundgazer.localize import Localizer
-from groundgazer.rig import Mount, Rig, load_rig, save_rig
-from groundgazer.sim import Simulator, preset
+from groundgazer.rig import Rig, load_rig, save_rig
+from groundgazer.sim import Simulator, pinhole_rig, preset
 
 
 class StandStill:
@@ -203,16 +202,9 @@ def test_a_bowed_laser_is_measured_and_taken_out_of_every_frame() -> None:
 
 
 # ------------------------------------------------------------------ the `real` preset
-PINHOLE = CameraModel(
-    "pinhole",
-    1920,
-    1200,
-    np.array([[700.0, 0, 959.5], [0, 700.0, 599.5], [0, 0, 1]]),
-    np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
-)
 REAL_RIGS = {
     "fisheye": {},
-    "pinhole": dict(camera=PINHOLE, mount=Mount((-0.12, 0.0, 0.25), tilt_deg=25.0)),
+    "pinhole": pinhole_rig(),
 }
 
 

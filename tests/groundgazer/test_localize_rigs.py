@@ -16,22 +16,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from groundgazer.camera import CameraModel
 from groundgazer.geometry import wrap_deg
 from groundgazer.localize import Localizer, LocalizerConfig
 from groundgazer.rig import Mount
-from groundgazer.sim import Simulator, preset
-
-PINHOLE = CameraModel(
-    "pinhole",
-    1920,
-    1200,
-    np.array([[700.0, 0, 959.5], [0, 700.0, 599.5], [0, 0, 1]]),
-    np.array([-0.05, 0.01, 0.0, 0.0, 0.0]),
-)
+from groundgazer.sim import Simulator, pinhole_rig, preset
 
 RIGS = {
-    "pinhole": (dict(camera=PINHOLE, mount=Mount((-0.12, 0.0, 0.25), tilt_deg=25.0)), 0.3),
+    "pinhole": (pinhole_rig(), 0.3),
     "tilt 0": (dict(mount=Mount((0.0, 0.0, 0.22), tilt_deg=0.0)), 0.3),
     "tilt 45": (dict(mount=Mount((-0.2, 0.0, 0.22), tilt_deg=45.0)), 0.3),
     "height 0.10": (dict(mount=Mount((-0.08, 0.0, 0.10), tilt_deg=33.0)), 0.3),
