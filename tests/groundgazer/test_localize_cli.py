@@ -33,23 +33,26 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def localize_args(clip: Path, *sources: Path | str, out: Path, extra: tuple[str, ...] = ()):
+    return [
+        "localize",
+        *map(str, sources),
+        "--rig",
+        str(clip / "rig.yaml"),
+        "--floor",
+        str(clip / "floor.yaml"),
+        "-o",
+        str(out),
+        "--no-progress",
+        *extra,
+    ]
+
+
 def test_localize_command_writes_one_row_per_frame(
     clip: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
     out = tmp_path / "poses.csv"
-    code = main(
-        [
-            "localize",
-            str(clip / "frames"),
-            "--rig",
-            str(clip / "rig.yaml"),
-            "--floor",
-            str(clip / "floor.yaml"),
-            "-o",
-            str(out),
-            "--no-progress",
-        ]
-    )
+    code = main(localize_args(clip, clip / "frames", out=out))
     assert code == 0
     poses = read_poses_csv(out)
     assert [p.frame for p in poses] == list(range(FRAMES + 1))
@@ -74,21 +77,7 @@ def test_localize_command_tum_and_fps(clip: Path, tmp_path: Path) -> None:
     out = tmp_path / "poses.tum"
     assert (
         main(
-            [
-                "localize",
-                str(clip / "frames"),
-                "--rig",
-                str(clip / "rig.yaml"),
-                "--floor",
-                str(clip / "floor.yaml"),
-                "-o",
-                str(out),
-                "--format",
-                "tum",
-                "--fps",
-                "10",
-                "--no-progress",
-            ]
+            localize_args(clip, clip / "frames", out=out, extra=("--format", "tum", "--fps", "10"))
         )
         == 0
     )
@@ -167,40 +156,10 @@ def test_localize_command_reads_a_video(clip: Path, tmp_path: Path) -> None:
         writer.write(cv2.imread(str(clip / "frames" / f"{k:06d}.png")))
     writer.release()
     out = tmp_path / "video.csv"
-    assert (
-        main(
-            [
-                "localize",
-                str(video),
-                "--rig",
-                str(clip / "rig.yaml"),
-                "--floor",
-                str(clip / "floor.yaml"),
-                "-o",
-                str(out),
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert main(localize_args(clip, video, out=out)) == 0
     poses = read_poses_csv(out)
     assert len(poses) == 3 and all(p.has_pose for p in poses)
     assert poses[1].t == pytest.approx(0.2)  # the video's own 5 frames/s
-
-
-def localize_args(clip: Path, *sources: Path | str, out: Path, extra: tuple[str, ...] = ()):
-    return [
-        "localize",
-        *map(str, sources),
-        "--rig",
-        str(clip / "rig.yaml"),
-        "--floor",
-        str(clip / "floor.yaml"),
-        "-o",
-        str(out),
-        "--no-progress",
-        *extra,
-    ]
 
 
 def test_reading_ahead_in_a_thread_writes_the_same_csv_as_reading_in_line(
