@@ -46,10 +46,10 @@ class _FollowState:
 class RunFollower:
     """Keeps a ``TrajectoryScene`` in step with one run: the GUI's choice, by default the newest running run.
 
-    A live run's new poses are appended once per tick (``tick_s``, default 0.1 s:
-    at most 10 updates a second); a finished run is loaded whole and replayed
-    with the time slider.  ``tick()`` does one step (tests call it directly);
-    ``start()`` runs it on a daemon thread until ``stop()``.
+    A live run's new poses are appended once per tick (``ClientFollowers.tick_s``, default
+    0.1 s: at most 10 updates a second); a finished run is loaded whole and replayed
+    with the time slider.  ``tick()`` does one step (``ClientFollowers`` ticks every client's
+    follower on its thread; tests call it directly).
     """
 
     def __init__(
@@ -57,7 +57,6 @@ class RunFollower:
         server: viser.ViserServer | viser.ClientHandle,
         data: RunData,
         *,
-        tick_s: float = 0.1,
         runs_refresh_s: float = 2.0,
         labels_refresh_s: float = 10.0,
         page_size: int = 20_000,
@@ -66,7 +65,6 @@ class RunFollower:
         self.server = server
         self.data = data
         self.scene = TrajectoryScene(server)
-        self.tick_s = tick_s
         self.runs_refresh_s = runs_refresh_s
         self.labels_refresh_s = labels_refresh_s
         self.page_size = page_size
@@ -77,8 +75,6 @@ class RunFollower:
         self._lock = threading.Lock()
         self._chosen: str = AUTO_CHOICE  # the GUI's run choice (an option string)
         self._colour_choice = "status"
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._option_ids: dict[str, int] = {}
         self._build_gui()
 
@@ -144,25 +140,6 @@ class RunFollower:
             self.run_dropdown.options = options
         if self.run_dropdown.value != chosen:
             self.run_dropdown.value = chosen  # type: ignore[misc]  # viser types the setter on a generic base
-
-    # ---- lifecycle
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._loop, name="viser-follower", daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            began = time.monotonic()
-            try:
-                self.tick()
-            except Exception:  # the view must survive a bad row or a database hiccup
-                log.exception("viser follower: update failed")
-            self._stop.wait(max(0.0, self.tick_s - (time.monotonic() - began)))
 
     # ---- one step
     def choose(self, choice: str | int | None) -> None:
@@ -325,11 +302,18 @@ class ClientFollowers:
     scene) and dropped when it leaves; one thread ticks them all.  ``add(target)`` makes one for
     any target by hand (a ``ViserServer``: a view shared by every client; tests)."""
 
-    def __init__(self, server: viser.ViserServer, data: RunData, **follower_options: Any) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        data: RunData,
+        *,
+        tick_s: float = 0.1,
+        **follower_options: Any,
+    ) -> None:
         self.server = server
         self.data = data
         self.follower_options = follower_options
-        self.tick_s = float(follower_options.get("tick_s", 0.1))
+        self.tick_s = tick_s
         self._followers: dict[Any, RunFollower] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
