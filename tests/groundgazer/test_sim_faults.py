@@ -89,6 +89,26 @@ def test_the_renderer_cuts_every_ray_with_the_mat_to_micrometres() -> None:
     assert np.allclose(sim.mat.height(exact[:, 0], exact[:, 1]), exact[:, 2], atol=1e-10)
 
 
+def _arms_crossing_px(signal: np.ndarray, truth: FrameTruth) -> np.ndarray:
+    """Where the laser's two arms cross in the image: a line fitted to each arm's light
+    (``signal``, the laser's own light) over +-8 cm of floor along the truth's robot axes."""
+    theta = np.radians(truth.pose.theta_deg)
+    origin = np.array([truth.pose.x_m, truth.pose.y_m])
+    t = np.linspace(-0.08, 0.08, 400)[:, None]
+    forward = np.array([np.cos(theta), np.sin(theta)])
+    left = np.array([-np.sin(theta), np.cos(theta)])
+    u_of_v = _line_fit(
+        signal, truth.project_world(origin + t * forward), truth.crosshair_px, steep=True
+    )
+    v_of_u = _line_fit(
+        signal, truth.project_world(origin + t * left), truth.crosshair_px, steep=False
+    )
+    u, v = truth.crosshair_px
+    for _ in range(20):
+        u, v = np.polyval(u_of_v, v), np.polyval(v_of_u, u)
+    return np.array([u, v])
+
+
 def test_corners_and_the_laser_centre_follow_the_mat() -> None:
     # Waves only: a line fit cannot follow a laser line bent over a sharp fold (the ray cuts
     # there are checked above).
@@ -106,23 +126,8 @@ def test_corners_and_the_laser_centre_follow_the_mat() -> None:
     assert np.median(_corner_errors(dark, image, truth, flat=True)) > 0.4  # the mat shows
     # The laser planes are vertical: the crosshair centre is the mat point above the robot origin.
     signal = lit.render(frame)[..., 1].astype(np.float64) - image[..., 1]
-    theta = np.radians(truth.pose.theta_deg)
     origin = np.array([truth.pose.x_m, truth.pose.y_m])
-    t = np.linspace(-0.08, 0.08, 400)[:, None]
-    forward, left = (
-        np.array([np.cos(theta), np.sin(theta)]),
-        np.array([-np.sin(theta), np.cos(theta)]),
-    )
-    u_of_v = _line_fit(
-        signal, truth.project_world(origin + t * forward), truth.crosshair_px, steep=True
-    )
-    v_of_u = _line_fit(
-        signal, truth.project_world(origin + t * left), truth.crosshair_px, steep=False
-    )
-    u, v = truth.crosshair_px
-    for _ in range(20):
-        u, v = np.polyval(u_of_v, v), np.polyval(v_of_u, u)
-    assert np.hypot(u - truth.crosshair_px[0], v - truth.crosshair_px[1]) < 0.1
+    assert np.hypot(*(_arms_crossing_px(signal, truth) - truth.crosshair_px)) < 0.1
     flat_origin = truth.project_world(np.array([[*origin, 0.0]]))[0]
     assert np.hypot(*(flat_origin - truth.crosshair_px)) > 1.0
 
@@ -256,21 +261,7 @@ def test_a_skewed_bowed_laser_still_crosses_at_the_robot_origin() -> None:
             measured, _ = _across_centroid_m(signal, truth, along, axis)
             assert measured == pytest.approx(expected, abs=5e-5), (axis, along)  # 0.05 mm
     # The two bowed lines still cross at the truth's crosshair pixel ...
-    theta = np.radians(truth.pose.theta_deg)
-    origin = np.array([truth.pose.x_m, truth.pose.y_m])
-    t = np.linspace(-0.08, 0.08, 400)[:, None]
-    forward = np.array([np.cos(theta), np.sin(theta)])
-    left = np.array([-np.sin(theta), np.cos(theta)])
-    u_of_v = _line_fit(
-        signal, truth.project_world(origin + t * forward), truth.crosshair_px, steep=True
-    )
-    v_of_u = _line_fit(
-        signal, truth.project_world(origin + t * left), truth.crosshair_px, steep=False
-    )
-    u, v = truth.crosshair_px
-    for _ in range(20):
-        u, v = np.polyval(u_of_v, v), np.polyval(v_of_u, u)
-    assert np.hypot(u - truth.crosshair_px[0], v - truth.crosshair_px[1]) < 0.1
+    assert np.hypot(*(_arms_crossing_px(signal, truth) - truth.crosshair_px)) < 0.1
     # ... while far from the centre the arms are millimetres off the robot axes ...
     assert abs(_across_centroid_m(signal, truth, 0.09, 0)[0]) > 0.0015
     # ... and the rig says which way they point and bow, as ``calibrate topdown`` measures it.
