@@ -42,18 +42,6 @@ class StandStill:
         return (0.0, 0.0, 0.0)
 
 
-def camera_in_robot(sim: Simulator) -> tuple[float, float]:
-    """The frame's true camera height (m) and tilt from straight down (deg)."""
-    pose = sim.truth(0)
-    assert pose.theta_deg is not None and pose.x_m is not None and pose.y_m is not None
-    a = np.deg2rad(pose.theta_deg)
-    T_world_robot = np.eye(4)
-    T_world_robot[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    T_world_robot[:2, 3] = (pose.x_m, pose.y_m)
-    T_robot_camera = np.linalg.inv(T_world_robot) @ sim.render_truth(0).T_world_camera
-    return float(T_robot_camera[2, 3]), float(np.rad2deg(np.arccos(-T_robot_camera[2, 2])))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--spots", type=int, default=6)
@@ -77,7 +65,7 @@ def main() -> None:
                 continue
             cpu = time.process_time() - start
             written += 1
-            height, tilt = camera_in_robot(sim)
+            height, tilt = sim.render_truth(0).camera_over_robot()
             laser, truth = result.rig.extra["laser"], sim.rig.extra["laser"]
             d = {key: laser[key] - truth[key] for key in truth}
             print(

@@ -72,6 +72,18 @@ class FrameTruth:
     def __iter__(self):
         return iter((self.pose, self.crosshair_px, self.T_world_camera, self.camera))
 
+    def camera_over_robot(self) -> tuple[float, float]:
+        """This frame's camera height above the robot's floor point (m) and its tilt from
+        straight down (deg), vibration and body tilt included (the rig's mount has neither)."""
+        pose = self.pose
+        assert pose.theta_deg is not None and pose.x_m is not None and pose.y_m is not None
+        a = np.deg2rad(pose.theta_deg)
+        T_world_robot = np.eye(4)
+        T_world_robot[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+        T_world_robot[:2, 3] = (pose.x_m, pose.y_m)
+        T_robot_camera = np.linalg.inv(T_world_robot) @ self.T_world_camera
+        return float(T_robot_camera[2, 3]), float(np.rad2deg(np.arccos(-T_robot_camera[2, 2])))
+
     def project_world(self, points_world_m: np.ndarray) -> np.ndarray:
         """World points ``(N, 3)`` (or floor points ``(N, 2)``, on the mat: z = its height, 0 when
         flat) -> raw pixels ``(N, 2)`` in this frame."""

@@ -217,23 +217,11 @@ def real_standing(lens: str) -> tuple[Simulator, np.ndarray]:
     return sim, sim.render(0)
 
 
-def camera_in_robot(sim: Simulator) -> tuple[float, float]:
-    """The frame's true camera height (m) and tilt from straight down (deg), vibration and
-    body tilt included (the rig's mount does not have them)."""
-    pose = sim.truth(0)
-    a = np.deg2rad(pose.theta_deg)
-    T_world_robot = np.eye(4)
-    T_world_robot[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    T_world_robot[:2, 3] = (pose.x_m, pose.y_m)
-    T_robot_camera = np.linalg.inv(T_world_robot) @ sim.render_truth(0).T_world_camera
-    return float(T_robot_camera[2, 3]), float(np.rad2deg(np.arccos(-T_robot_camera[2, 2])))
-
-
 @pytest.mark.parametrize("lens", list(REAL_RIGS))
 def test_real_preset_still_frame_calibrates(lens: str) -> None:
     sim, frame = real_standing(lens)
     result = calibrate_topdown(frame, Rig(camera=sim.rig.camera), sim.floor)
-    height_m, tilt_deg = camera_in_robot(sim)
+    height_m, tilt_deg = sim.render_truth(0).camera_over_robot()
     assert abs(result.camera_height_m - height_m) < 0.002
     assert abs(result.camera_tilt_deg - tilt_deg) < 0.3
     truth = sim.render_truth(0).crosshair_px
