@@ -4,7 +4,10 @@ off scale and counted, not allowed to flatten the rest), tick labels stay inside
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from groundgazer.floor import default_floor
 from groundgazer.poses import Pose, PoseStatus
@@ -47,9 +50,11 @@ def test_a_restart_breaks_the_trajectory_and_wild_poses_do_not_flatten_the_serie
     page.wait_for_function("window.gg.store.length === 200", timeout=15_000)
     page.wait_for_function("window.gg.floorPlot.segments > 0")
     page.evaluate("window.gg.floorPlot.fit && window.gg.floorPlot.fit()")
-    page.wait_for_timeout(200)
     # on the floor: lap 1 before the wild poses, lap 1 after them, lap 2 after the restart (the
-    # wild poses make a fourth piece, 38 m off the floor, out of view)
+    # wild poses make a fourth piece, 38 m off the floor, out of view once the fitted view is
+    # drawn: waited for, not slept for, as a loaded machine draws it late)
+    with contextlib.suppress(PlaywrightTimeout):
+        page.wait_for_function("window.gg.floorPlot.segments === 3", timeout=5_000)
     assert page.evaluate("window.gg.floorPlot.segments") == 3
     breaks = page.evaluate("Array.from(window.gg.store.segmentBreaks())")
     assert [i for i, b in enumerate(breaks) if b] == [30, 33, 100]
