@@ -31,11 +31,14 @@ DEFAULT_FLOOR_BGR = (np.array([170.0, 95.0, 40.0]), np.array([225.0, 225.0, 225.
 @dataclass(frozen=True)
 class ArmSamples:
     """Line-centre samples of one arm in robot coordinates (nominal): ``points_m`` (N,2),
-    ``weights`` (N,), ``stations_m`` (N,) signed distance along the arm."""
+    ``weights`` (N,), ``stations_m`` (N,) signed distance along the arm; ``lopsided`` (N,)
+    bool: the profile straddles a blue/white edge or lies on marker ink, so its centre may be
+    pulled off the line (None: none is)."""
 
     points_m: np.ndarray
     weights: np.ndarray
     stations_m: np.ndarray
+    lopsided: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.points_m)
@@ -43,8 +46,20 @@ class ArmSamples:
             self.points_m.shape != (n, 2)
             or self.weights.shape != (n,)
             or self.stations_m.shape != (n,)
+            or (self.lopsided is not None and self.lopsided.shape != (n,))
         ):
-            raise ValueError("ArmSamples: points_m (N,2), weights (N,), stations_m (N,)")
+            raise ValueError(
+                "ArmSamples: points_m (N,2), weights (N,), stations_m (N,), lopsided (N,)"
+            )
+
+    @property
+    def lopsided_share(self) -> float:
+        """The share of the arm's weight on lopsided profiles (0: none, 1: all of it)."""
+        if self.lopsided is None:
+            return 0.0
+        usable = np.isfinite(self.points_m).all(axis=1) & (self.weights > 0)
+        total = float(self.weights[usable].sum())
+        return float(self.weights[usable & self.lopsided].sum()) / total if total > 0 else 0.0
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ from groundgazer.localize.regions import (
 )
 from groundgazer.localize.uncertainty import (
     crosshair_covariance,
+    fuse,
     homography_uncertainty,
     laser_heading_sigma_deg,
 )
@@ -64,6 +65,12 @@ NEAR_CORNER_REACH_SQUARES = 0.13  # ... and what they and the window reach
 LASER_SIGMA_M = (
     0.0012  # typical laser line sigma on the floor (only sets smoothing and centroid windows)
 )
+# How far an arm's offset is pulled when its whole line runs along a blue/white edge: the white
+# half saturates under the laser and only the blue half is seen (0.5-1.2 mm measured on the
+# hard preset's frames 96, 97 and 115), and the most the laser and the vibrated origin may
+# disagree (in their combined sigmas) before the origin is ignored.
+LOPSIDED_BIAS_M = 0.0008
+FUSE_MAX_SIGMAS = 4.0
 
 
 @dataclass(frozen=True)
@@ -255,6 +262,7 @@ def measure_frame(
     origin_dark = bool(corners.dark_vote.sum() > 0) if len(corners.dark_vote) else None
     fit = None
     centre = None
+    cov_point = None
     source = "none"
     if rig.crosshair.mode == "virtual":
         # the paper's fixed pixel, or (default) that pixel moved by this frame's camera vibration
@@ -272,8 +280,10 @@ def measure_frame(
         blue, white = _floor_colours(corners)
         fit = _fit_laser(image, regions, config, H_lattice_robot, (blue, white))
         if fit is not None and _plausible(fit.centre_lattice, H_lattice_robot, rig):
-            centre = fit.centre_lattice
             source = "laser"
+            centre, cov_point = _with_vibrated_origin(
+                fit, rig, regions, homography, config, square_m=square_m
+            )
         else:
             fit = None
             if config.crosshair_fallback == "vibration":
@@ -296,6 +306,7 @@ def measure_frame(
             homography,
             rig,
             fit,
+            cov_point,
             centre,
             config,
             square_m=square_m,
@@ -327,6 +338,7 @@ def _uncertainty(
     homography: LatticeHomography,
     rig: Rig,
     fit: CrosshairFit | None,
+    cov_point: np.ndarray | None,
     centre: np.ndarray,
     config: LocalizerConfig,
     *,
@@ -334,13 +346,13 @@ def _uncertainty(
     laser_heading: bool,
     forward_lattice_deg: float,
 ) -> tuple[np.ndarray, float]:
-    """One-sigma covariance of the crosshair (squares^2) and of the heading (deg)."""
+    """One-sigma covariance of the crosshair (squares^2) and of the heading (deg);
+    ``cov_point``: that of the crosshair's point before the homography (None: a crosshair
+    from the vibration model, recent pixels or a virtual one)."""
     cov_h, sigma_rot = homography_uncertainty(
         corners, homography, rig.camera, centre, forward_lattice_deg=forward_lattice_deg
     )
-    if fit is not None:
-        cov_point = crosshair_covariance(fit)
-    else:  # vibration model, recent pixels or a virtual crosshair
+    if cov_point is None:
         cov_point = np.eye(2) * (config.sigma_virtual_m / square_m) ** 2
     cov = cov_h + cov_point + np.eye(2) * (config.sigma_floor_m / square_m) ** 2
     if laser_heading and fit is not None:
@@ -434,6 +446,34 @@ def _vibrated_origin_px(
     return regions.vibration.origin_px(rig, homography.H_normalized_lattice, square_m)
 
 
+def _with_vibrated_origin(
+    fit: CrosshairFit,
+    rig: Rig,
+    regions: RigRegions,
+    homography: LatticeHomography,
+    config: LocalizerConfig,
+    *,
+    square_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The laser crosshair (lattice squares) and its covariance before the homography, combined
+    with the robot origin's pixel moved by this frame's camera vibration where the vibration
+    model is on and agrees (``uncertainty.fuse``).  Where both arms are clean the laser is
+    several times surer and the origin hardly counts; where an arm lies along a blue/white
+    edge (``LOPSIDED_BIAS_M``) the origin gives the position across it."""
+    centre = fit.centre_lattice
+    cov = crosshair_covariance(fit, lopsided_bias=LOPSIDED_BIAS_M / square_m)
+    if not config.compensate_vibration:
+        return centre, cov
+    point = _vibrated_origin_px(rig, regions, homography, square_m)
+    if point is None:
+        return centre, cov
+    origin = _lattice_from_px(point, rig, homography)
+    if not np.isfinite(origin).all():
+        return centre, cov
+    cov_origin = np.eye(2) * (config.sigma_virtual_m / square_m) ** 2
+    return fuse(centre, cov, origin, cov_origin, max_sigmas=FUSE_MAX_SIGMAS)
+
+
 def _robot_x_angle_in_lattice(H_lattice_robot: np.ndarray) -> float:
     """Direction of robot +x at the robot origin, in lattice coordinates (deg)."""
     pts = apply_homography(H_lattice_robot, np.array([[-0.01, 0.0], [0.01, 0.0]]))
@@ -503,8 +543,9 @@ def _fit_laser(
             apply_homography(H_lattice_robot, np.vstack([points - core, points + core]))
         )
         straddle = np.any(ends[:n] != ends[n:], axis=1)
-        w[straddle | on_ink[rows]] *= 0.05
-        arms.append(ArmSamples(points, w, stations))
+        lopsided = straddle | on_ink[rows]
+        w[lopsided] *= 0.05
+        arms.append(ArmSamples(points, w, stations, lopsided))
     return fit_crosshair(
         arms[0],
         arms[1],

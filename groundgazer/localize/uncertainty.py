@@ -102,9 +102,19 @@ def homography_uncertainty(
     return cov, sigma_rot
 
 
-def crosshair_covariance(fit: CrosshairFit) -> np.ndarray:
-    """2x2 covariance (squares^2) of the intersection of the two arm lines."""
+def crosshair_covariance(fit: CrosshairFit, *, lopsided_bias: float = 0.0) -> np.ndarray:
+    """2x2 covariance (squares^2) of the intersection of the two arm lines.
+
+    ``lopsided_bias`` (squares): how far an arm's offset may be pulled when all its profiles
+    are lopsided (``ArmSamples.lopsided``: the line along a blue/white edge, on white
+    that saturates under the laser, shows only its blue half); an arm counts the share of
+    its weight on such profiles times this, a bias that no number of profiles averages."""
     arms = (fit.arm_x, fit.arm_y)
+    shares = (
+        [samples.lopsided_share for samples in fit.samples]
+        if fit.samples is not None
+        else [0.0, 0.0]
+    )
     angle_sigmas = [_angle_sigma(a) for a in arms]
     information = np.zeros((2, 2))
     for k, arm in enumerate(arms):
@@ -114,12 +124,33 @@ def crosshair_covariance(fit: CrosshairFit) -> np.ndarray:
         if not np.isfinite(angle_sigma):
             angle_sigma = 0.01
         along = float((fit.centre_lattice - arm.point) @ arm.direction)
-        offset_var = arm.sigma**2 * LINE_CORRELATION / max(arm.used, 1) + (along * angle_sigma) ** 2
+        offset_var = (
+            arm.sigma**2 * LINE_CORRELATION / max(arm.used, 1)
+            + (along * angle_sigma) ** 2
+            + (shares[k] * lopsided_bias) ** 2
+        )
         normal = np.array([-arm.direction[1], arm.direction[0]])
         information += np.outer(normal, normal) / max(offset_var, 1e-18)
     if abs(np.linalg.det(information)) < 1e-30:
         return np.eye(2) * 1e-4
     return np.linalg.inv(information)
+
+
+def fuse(
+    a: np.ndarray, cov_a: np.ndarray, b: np.ndarray, cov_b: np.ndarray, *, max_sigmas: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Two independent estimates of one point combined by their covariances (the best linear
+    estimate and its covariance); ``a`` alone where they disagree by more than ``max_sigmas``
+    (Mahalanobis distance of the difference): one of them is then wrong, and ``a`` is the
+    measurement."""
+    difference = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    total = cov_a + cov_b
+    if abs(np.linalg.det(total)) < 1e-30:
+        return a, cov_a
+    if float(difference @ np.linalg.solve(total, difference)) > max_sigmas**2:
+        return a, cov_a
+    gain = cov_a @ np.linalg.inv(total)
+    return a + gain @ difference, cov_a - gain @ cov_a
 
 
 def laser_heading_sigma_deg(fit: CrosshairFit) -> float:

@@ -30,6 +30,7 @@ from groundgazer.sim.presets import (
     preset,
 )
 from groundgazer.sim.simulator import FrameTruth, Simulator
+from groundgazer.sim.trajectory import StandStill
 
 __all__ = [
     "PRESET_NAMES",
@@ -37,6 +38,7 @@ __all__ = [
     "SimConfig",
     "SimConfigError",
     "Simulator",
+    "StandStill",
     "default_camera",
     "default_mount",
     "pinhole_rig",

@@ -82,6 +82,31 @@ class Loop:
         return (x1 - x0) / (2 * dt), (y1 - y0) / (2 * dt), float(wrap_deg(th1 - th0)) / (2 * dt)
 
 
+class StandStill(Loop):
+    """The robot standing at one pose (``Simulator.trajectory = StandStill(x, y, theta)``): still
+    frames for tests, calibration and spot surveys.  Its loop lasts one second."""
+
+    def __init__(self, x_m: float, y_m: float, theta_deg: float) -> None:
+        self._pose = (float(x_m), float(y_m), float(wrap_deg(theta_deg)))
+        self.time_table_s = np.array([0.0, 1.0])
+        self.phi_table = np.array([0.0, 1.0])
+
+    def point(self, phi: float | np.ndarray) -> np.ndarray:
+        position = np.array(self._pose[:2])
+        return position if np.ndim(phi) == 0 else np.tile(position, (np.size(phi), 1))
+
+    def tangent(self, phi: float | np.ndarray) -> np.ndarray:
+        a = math.radians(self._pose[2])
+        direction = np.array([math.cos(a), math.sin(a)])
+        return direction if np.ndim(phi) == 0 else np.tile(direction, (np.size(phi), 1))
+
+    def pose(self, t: float) -> tuple[float, float, float]:
+        return self._pose
+
+    def velocity(self, t: float, *, dt: float = 1e-4) -> tuple[float, float, float]:
+        return (0.0, 0.0, 0.0)
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory(Loop):
     """A closed Fourier loop: ``centre_m`` (2,), ``cos_m``/``sin_m`` (K, 2) coefficients of the
