@@ -71,6 +71,7 @@ LASER_SIGMA_M = (
 # disagree (in their combined sigmas) before the origin is ignored.
 LOPSIDED_BIAS_M = 0.0008
 FUSE_MAX_SIGMAS = 4.0
+FUSE_MIN_RATIO = 2.0  # a laser this many times surer than the origin goes alone
 
 
 @dataclass(frozen=True)
@@ -462,15 +463,18 @@ def _with_vibrated_origin(
     edge (``LOPSIDED_BIAS_M``) the origin gives the position across it."""
     centre = fit.centre_lattice
     cov = crosshair_covariance(fit, lopsided_bias=LOPSIDED_BIAS_M / square_m)
-    if not config.compensate_vibration:
-        return centre, cov
+    sigma_origin = config.sigma_virtual_m / square_m
+    if not config.compensate_vibration or np.sqrt(np.linalg.eigvalsh(cov)[-1]) < (
+        sigma_origin / FUSE_MIN_RATIO
+    ):
+        return centre, cov  # the origin would weigh under a fifth: not worth its 0.4 ms
     point = _vibrated_origin_px(rig, regions, homography, square_m)
     if point is None:
         return centre, cov
     origin = _lattice_from_px(point, rig, homography)
     if not np.isfinite(origin).all():
         return centre, cov
-    cov_origin = np.eye(2) * (config.sigma_virtual_m / square_m) ** 2
+    cov_origin = np.eye(2) * sigma_origin**2
     return fuse(centre, cov, origin, cov_origin, max_sigmas=FUSE_MAX_SIGMAS)
 
 
