@@ -3,22 +3,38 @@
 The robot stands at heading 90 deg at --spots spots drawn with
 ``numpy.random.default_rng(--seed)`` (x in 0.6-3.4 m, y in 0.6-2.4 m), once with
 the fisheye of `paper` and once with a pinhole rig (that of
-tests/groundgazer/test_localize_rigs.py).  For each: the refusal, or how far the
-calibrated camera height and tilt are from the frame's truth (vibration and body
-tilt included) and the laser arms' directions and bows from the sim's.
+tests/groundgazer/test_localize_rigs.py).
 
-usage: .venv/bin/python bench/topdown_spots.py [--spots 6] [--seed 0]
+Single frames: for each spot the refusal, or how far the camera height and tilt
+this frame measures are from the frame's truth (vibration and body tilt
+included) and the laser arms' directions and bows from the sim's, each with the
+one-sigma uncertainty the frame gives it (error / sigma in brackets), and which
+quantities ``calibrate topdown`` would not write.  Then the coverage: how often
+|error| <= 2 sigma over the quantities measured.
+
+Several frames: the spots taken --group at a time (and all at once), combined as
+``calibrate topdown IMAGE IMAGE ...`` does; errors of what is written against the
+sim's rig (the mount without vibration).
+
+usage: .venv/bin/python bench/topdown_spots.py [--spots 6] [--seed 0] [--group 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from dataclasses import replace
 
 import numpy as np
 
-from groundgazer.calibrate.topdown import calibrate_topdown
+from groundgazer.calibrate.topdown import TopDownCalibration, measure_topdown
+from groundgazer.calibrate.topdown_frames import (
+    QUANTITIES,
+    Measured,
+    camera_over_floor,
+    combine_frames,
+)
 from groundgazer.errors import CalibrationError
 from groundgazer.rig import Rig
 from groundgazer.sim import Simulator, pinhole_rig, preset
@@ -42,40 +58,107 @@ class StandStill:
         return (0.0, 0.0, 0.0)
 
 
+def true_values(sim: Simulator, *, frame_truth: bool) -> dict[str, float]:
+    """The quantities' truth: camera height and tilt of this frame (``frame_truth``) or of
+    the mount, and the sim's laser."""
+    if frame_truth:
+        height_m, tilt_deg = sim.render_truth(0).camera_over_robot()
+    else:
+        height_m, tilt_deg = camera_over_floor(sim.rig.require_topdown().H_robot_normalized)
+    laser = sim.rig.extra["laser"]
+    return {
+        "height_mm": 1000 * height_m,
+        "tilt_deg": tilt_deg,
+        "x_arm_deg": laser["x_arm_deg"],
+        "y_arm_deg": laser["y_arm_deg"],
+        "x_bow_per_m": laser["x_arm_curvature_per_m"],
+        "y_bow_per_m": laser["y_arm_curvature_per_m"],
+    }
+
+
+def describe(measured: dict[str, Measured], truth: dict[str, float], covered: list[bool]) -> str:
+    parts = []
+    for q in QUANTITIES:
+        m = measured.get(q)
+        if m is None:
+            continue
+        if not m.known:
+            parts.append(f"{q} -")
+            continue
+        error = m.value - truth[q]
+        covered.append(abs(error) <= 2 * m.sigma)
+        parts.append(f"{q} {error:+.3g} ({error / m.sigma:+.1f}s)")
+    return ", ".join(parts)
+
+
+def not_written(notes: tuple[str, ...]) -> str:
+    names = [q for q, (what, _, _) in QUANTITIES.items() if any(f"the {what} " in n for n in notes)]
+    left = sum("left out" in n for n in notes)
+    return (f"; not written: {' '.join(names)}" if names else "") + (
+        f"; {left} frames left out" if left else ""
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--spots", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--group", type=int, default=3)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     spots = [
         (float(rng.uniform(0.6, 3.4)), float(rng.uniform(0.6, 2.4))) for _ in range(args.spots)
     ]
-    written = 0
+    print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    written, covered = 0, list[bool]()
     for lens, overrides in RIGS.items():
+        frames: list[tuple[str, TopDownCalibration]] = []
+        mount: dict[str, float] = {}
         for x, y in spots:
             sim = Simulator(replace(preset("real"), **overrides), seed=0, frames=1)
             sim.trajectory = StandStill(x, y, 90.0)  # type: ignore[assignment]  # a stub Loop
-            frame = sim.render(0)
+            image = sim.render(0)
+            prior = Rig(camera=sim.rig.camera)
             start = time.process_time()
             try:
-                result = calibrate_topdown(frame, Rig(camera=sim.rig.camera), sim.floor)
+                frame = measure_topdown(image, prior, sim.floor)
             except CalibrationError as error:
                 print(f"{lens} ({x:.3f}, {y:.3f}) refused: {error}")
                 continue
             cpu = time.process_time() - start
-            written += 1
-            height, tilt = sim.render_truth(0).camera_over_robot()
-            laser, truth = result.rig.extra["laser"], sim.rig.extra["laser"]
-            d = {key: laser[key] - truth[key] for key in truth}
+            try:
+                notes = combine_frames([frame], prior, names=["the frame"]).notes
+                written += 1
+            except CalibrationError as error:
+                notes = (f"refused: {error}",)
+            frames.append((f"({x:.3f}, {y:.3f})", frame))
+            mount = true_values(sim, frame_truth=False)
+            line = describe(dict(frame.measured), true_values(sim, frame_truth=True), covered)
             print(
-                f"{lens} ({x:.3f}, {y:.3f}) height {1000 * (result.camera_height_m - height):+.2f} mm, "
-                f"tilt {result.camera_tilt_deg - tilt:+.3f} deg, arms {d['x_arm_deg']:+.3f} "
-                f"{d['y_arm_deg']:+.3f} deg, bows {d['x_arm_curvature_per_m']:+.4f} "
-                f"{d['y_arm_curvature_per_m']:+.4f} /m, {len(result.corners_px)} corners, "
-                f"{result.residual_px:.2f} px RMS, {cpu:.1f} s CPU"
+                f"{lens} ({x:.3f}, {y:.3f}) {line}; {len(frame.corners_px)} corners, "
+                f"{cpu:.1f} s CPU{not_written(notes)}"
             )
-    print(f"rig written for {written} of {len(spots) * len(RIGS)} spots")
+        groups = [frames[k : k + args.group] for k in range(0, len(frames), args.group)]
+        for group in [*groups, frames] if len(groups) > 1 else groups:
+            if len(group) < 2:
+                continue
+            names = [name for name, _ in group]
+            try:
+                combined = combine_frames(
+                    [f for _, f in group], Rig(camera=group[0][1].rig.camera), names=names
+                )
+            except CalibrationError as error:
+                print(f"{lens} {len(group)} frames {' '.join(names)} refused: {error}")
+                continue
+            line = describe(combined.measured, mount, [])
+            print(
+                f"{lens} {len(group)} frames {' '.join(names)}: {line}{not_written(combined.notes)}"
+            )
+    n = len(covered)
+    print(
+        f"rig written for {written} of {len(spots) * len(RIGS)} spots; single-frame |error| <= 2 sigma "
+        f"in {sum(covered)} of {n} measured quantities ({100 * sum(covered) / max(n, 1):.0f} %)"
+    )
 
 
 if __name__ == "__main__":

@@ -40,6 +40,10 @@ class FreeArm:
     angle_se_deg: float  # standard errors (neighbouring profiles correlated)
     curvature_se_per_m: float
     bow_measured: bool = True  # False: the bow was the one known, only the direction was fitted
+    # one-sigma uncertainties: the larger of the standard error and the block jackknife's
+    # spread (``_block_jackknife``), which also sees a stretch of spoilt profiles
+    angle_sigma_deg: float = 0.0
+    curvature_sigma_per_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -137,16 +141,55 @@ def _parabola(
     except np.linalg.LinAlgError:
         return None
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    jack = _block_jackknife(s[used], r[used], A[used], w[used])
+    angle_se = float(np.rad2deg(se[1]))
+    curvature_se = float(se[2]) if curvature_per_m is None else 0.0
     return FreeArm(
         float(np.rad2deg(np.arctan(b))),
         k,
         a,
         b,
         float(sigma),
-        float(np.rad2deg(se[1])),
-        float(se[2]) if curvature_per_m is None else 0.0,
+        angle_se,
+        curvature_se,
         curvature_per_m is None,
+        angle_sigma_deg=max(angle_se, float(np.rad2deg(jack[1]))),
+        curvature_sigma_per_m=max(curvature_se, float(jack[2])) if curvature_per_m is None else 0.0,
     )
+
+
+JACKKNIFE_BLOCKS = 8
+
+
+def _block_jackknife(
+    along: np.ndarray, across: np.ndarray, A: np.ndarray, weights: np.ndarray
+) -> np.ndarray:
+    """``(3,)`` block-jackknife standard errors of (offset, slope, curvature) (slope and
+    curvature 0 where ``A`` has two columns): the arm cut into ``JACKKNIFE_BLOCKS`` runs of
+    neighbouring profiles, refitted without each (Tukey weights kept).  The residuals'
+    standard error assumes independent errors; glare's halo, a shadow edge or marker ink
+    bias a whole run of profiles the same way, and the fit without that run moves by what
+    the run pulled (Kuensch 1989, the block jackknife for dependent data)."""
+    out = np.zeros(3)
+    if len(along) < 2 * JACKKNIFE_BLOCKS:
+        return out
+    edges = np.quantile(along, np.linspace(0.0, 1.0, JACKKNIFE_BLOCKS + 1))
+    block = np.clip(np.searchsorted(edges, along, side="right") - 1, 0, JACKKNIFE_BLOCKS - 1)
+    thetas = []
+    for b in range(JACKKNIFE_BLOCKS):
+        keep = (block != b) & (weights > 0)
+        if keep.sum() < A.shape[1] + 2:
+            continue
+        sw = np.sqrt(weights[keep])
+        theta, *_ = np.linalg.lstsq(A[keep] * sw[:, None], across[keep] * sw, rcond=None)
+        thetas.append(theta)
+    if len(thetas) < 3:
+        return out
+    t = np.array(thetas)
+    n = len(t)
+    se = np.sqrt((n - 1) / n * ((t - t.mean(axis=0)) ** 2).sum(axis=0))
+    out[: len(se)] = se
+    return out
 
 
 __all__ = ["FreeArm", "FreeArms", "fit_free_arms"]

@@ -28,12 +28,20 @@ from __future__ import annotations
 
 import itertools
 import logging
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
 from groundgazer.calibrate.laser_arms import FreeArms, fit_free_arms
+from groundgazer.calibrate.topdown_frames import (
+    Measured,
+    camera_over_floor,
+    combine_frames,
+    floor_sigmas,
+    jackknife_sigma,
+)
 from groundgazer.camera import CameraModel
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import FloorMap
@@ -44,7 +52,7 @@ from groundgazer.localize.crosshair import DEFAULT_FLOOR_BGR, CrosshairFit, lase
 from groundgazer.localize.identity import align_to_marker
 from groundgazer.localize.markers import detect_markers
 from groundgazer.localize.masking import ink_pixels
-from groundgazer.localize.measure import RigRegions, measure_frame
+from groundgazer.localize.measure import FrameMeasurement, RigRegions, measure_frame
 from groundgazer.rig import Crosshair, Rig, TopDown
 
 log = logging.getLogger(__name__)
@@ -61,6 +69,8 @@ class TopDownCalibration:
     residual_px: float
     forward_from: str  # "marker" or "image-up"
     notes: tuple[str, ...] = ()  # what the frame could not measure and the rig keeps as it was
+    # what the frame measured, each with its one-sigma uncertainty (``topdown_frames``)
+    measured: Mapping[str, Measured] = field(default_factory=dict)
 
     @property
     def camera_height_m(self) -> float:
@@ -69,20 +79,6 @@ class TopDownCalibration:
     @property
     def camera_tilt_deg(self) -> float:
         return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
-
-
-def camera_over_floor(H_robot_normalized: np.ndarray) -> tuple[float, float]:
-    """The camera's height over the floor (m) and the tilt of its optical axis from straight
-    down (deg), from the top-down homography: H_normalized_robot = lambda [r1 r2 t] for the
-    floor plane z = 0 (Zhang's plane-based calibration, with K already undone)."""
-    G = np.linalg.inv(np.asarray(H_robot_normalized, dtype=np.float64))
-    scale = 2.0 / (np.linalg.norm(G[:, 0]) + np.linalg.norm(G[:, 1]))
-    r1, r2, t = G[:, 0] * scale, G[:, 1] * scale, G[:, 2] * scale
-    r3 = np.cross(r1, r2)
-    r3 /= np.linalg.norm(r3)
-    height = abs(float(r3 @ t))
-    tilt = float(np.rad2deg(np.arccos(min(1.0, abs(float(r3[2]))))))
-    return height, tilt
 
 
 def calibrate_topdown(
@@ -98,8 +94,93 @@ def calibrate_topdown(
     ``corners_px`` (4,2): the crosshair square's corners in raw pixels, in any
     order (they are sorted around their centre).  ``virtual_px``: use a virtual
     crosshair at this raw pixel instead of the laser.  Raises CalibrationError
-    with a one-line reason when the frame does not show what is needed.
+    with a one-line reason when the frame does not show what is needed.  A quantity
+    the frame measures less certainly than its threshold (``topdown_frames.MAX_SIGMA``)
+    is not written: the rig keeps what it had and ``notes`` says so.
     """
+    frame = measure_topdown(image, rig, floor, corners_px=corners_px, virtual_px=virtual_px)
+    combined = combine_frames([frame], rig, names=["the frame"])
+    return replace(frame, rig=combined.rig, notes=combined.notes, measured=combined.measured)
+
+
+@dataclass(frozen=True)
+class TopDownFrames:
+    """``calibrate_topdown_frames``'s result: the rig to write, the combined quantities with
+    their sigmas, per frame (in the order given) its name, its measurement (None: refused)
+    and whether it was used, and one-line notes (frames refused or left out, and why;
+    quantities not written)."""
+
+    rig: Rig
+    measured: Mapping[str, Measured]
+    names: tuple[str, ...]
+    frames: tuple[TopDownCalibration | None, ...]
+    used: tuple[bool, ...]
+    notes: tuple[str, ...]
+
+    @property
+    def camera_height_m(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[0]
+
+    @property
+    def camera_tilt_deg(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
+
+
+def calibrate_topdown_frames(
+    images: Sequence[np.ndarray],
+    rig: Rig,
+    floor: FloorMap,
+    *,
+    names: Sequence[str],
+    virtual_px: tuple[float, float] | None = None,
+) -> TopDownFrames:
+    """Calibrate from several BGR frames, each at heading 90 deg at another spot: each is
+    measured (``measure_topdown``); a frame refused is named in ``notes`` and left out, the
+    rest combined (``topdown_frames.combine_frames``: frames that disagree beyond their
+    uncertainties named and left out, each quantity weighted by its uncertainty, one too
+    uncertain still not written).  Raises CalibrationError (one line) when no frame can be
+    used or the frames disagree with no majority."""
+    if len(names) != len(images):
+        raise ValueError(f"expected one name per image ({len(images)}), got {len(names)}")
+    frames: list[TopDownCalibration | None] = []
+    notes: list[str] = []
+    for image, name in zip(images, names, strict=True):
+        try:
+            frames.append(measure_topdown(image, rig, floor, virtual_px=virtual_px))
+        except CalibrationError as error:
+            frames.append(None)
+            notes.append(f"{name} left out: {error}")
+    measured = [(name, f) for name, f in zip(names, frames, strict=True) if f is not None]
+    if not measured:
+        raise CalibrationError(
+            f"none of the {len(images)} frames could be used ({notes[0]}"
+            + (f", and {len(notes) - 1} more" if len(notes) > 1 else "")
+            + ")"
+        )
+    combined = combine_frames([f for _, f in measured], rig, names=[name for name, _ in measured])
+    used = iter(combined.used)
+    return TopDownFrames(
+        combined.rig,
+        combined.measured,
+        tuple(names),
+        tuple(frames),
+        tuple(f is not None and next(used) for f in frames),
+        tuple(notes) + combined.notes,
+    )
+
+
+def measure_topdown(
+    image: np.ndarray,
+    rig: Rig,
+    floor: FloorMap,
+    *,
+    corners_px: np.ndarray | None = None,
+    virtual_px: tuple[float, float] | None = None,
+) -> TopDownCalibration:
+    """What one frame measures (``calibrate_topdown``'s arguments): the rig as this frame alone
+    gives it, every quantity written whatever its uncertainty, and ``measured``, each
+    quantity with its one-sigma uncertainty.  Raises CalibrationError where the frame does
+    not show what is needed."""
     if image is None or image.ndim != 3 or image.shape[2] != 3:
         raise CalibrationError("expected a colour (BGR) image")
     camera = rig.camera
@@ -180,8 +261,8 @@ def calibrate_topdown(
             laser = {
                 "x_arm_deg": round(float(arms.x.angle_deg), 4),
                 "y_arm_deg": round(float(90.0 + arms.y.angle_deg), 4),
-                "x_arm_curvature_per_m": _bow(arms.x.curvature_per_m),
-                "y_arm_curvature_per_m": _bow(arms.y.curvature_per_m),
+                "x_arm_curvature_per_m": round(float(arms.x.curvature_per_m), 4),
+                "y_arm_curvature_per_m": round(float(arms.y.curvature_per_m), 4),
             }
         current = _rig_with(
             rig,
@@ -197,26 +278,55 @@ def calibrate_topdown(
         corners, residual = m.corners.px, m.homography.residual_px
         result_rig = current
     _check_result(corners, residual, arms, crosshair_px, camera)
-    notes = tuple(
-        f"the laser's {name} arm's bow could not be measured in this frame "
-        f"(kept at {known:g} /m); calibrate at a spot with both sides of that arm clear"
-        for name, arm, known in zip(
-            ("x", "y"), (arms.x, arms.y) if arms else (), _known_bows(rig), strict=False
-        )
-        if not arm.bow_measured
-    )
+    measured = _frame_uncertainties(m, result_rig, arms)
     return TopDownCalibration(
-        result_rig, crosshair_px, square, corners, residual, forward_from, notes
+        result_rig, crosshair_px, square, corners, residual, forward_from, measured=measured
     )
 
 
-MIN_BOW_PER_M = 0.01  # a bow below this is left out (0.11 mm sagitta over 300 mm, 0.04 mm bias)
+def _frame_uncertainties(
+    m: FrameMeasurement, rig: Rig, arms: FreeArms | None
+) -> dict[str, Measured]:
+    """Each quantity of ``rig`` (the last pass's, measured by ``m``) with its one-sigma
+    uncertainty: camera height and tilt from a delete-one jackknife over the corners (the
+    homography refitted without each; corners a wavy mat or a ragged print edge moved make
+    it spread), the arms' directions and bows from their fits (``FreeArm.angle_sigma_deg``);
+    a bow the frame did not measure has an infinite sigma.  Each with what a floor that is
+    not flat adds, which no fit residual shows (``topdown_frames.floor_sigmas``)."""
+    assert m.corners is not None and m.homography is not None  # measured above
+    H_robot_normalized = rig.require_topdown().H_robot_normalized
+    H_robot_lattice = H_robot_normalized @ m.homography.H_normalized_lattice
+    inliers = m.homography.inliers
+    lattice = m.corners.lattice[inliers].astype(np.float64)
+    normalized = m.corners.normalized[inliers]
+    height_m, tilt_deg = camera_over_floor(H_robot_normalized)
+    leave_one_out = []
+    for k in range(len(lattice)):
+        keep = np.arange(len(lattice)) != k
+        H, _ = cv2.findHomography(lattice[keep], normalized[keep], 0)
+        if H is not None:
+            leave_one_out.append(camera_over_floor(H_robot_lattice @ np.linalg.inv(H)))
+    spread = jackknife_sigma(np.array(leave_one_out).reshape(-1, 2))
+    fit = {"height_mm": 1000.0 * float(spread[0]), "tilt_deg": float(spread[1])}
+    values = {"height_mm": 1000.0 * height_m, "tilt_deg": tilt_deg}
+    if arms is not None:
+        laser = rig.extra["laser"]
+        for name, arm in (("x", arms.x), ("y", arms.y)):
+            values[f"{name}_arm_deg"] = laser[f"{name}_arm_deg"]
+            fit[f"{name}_arm_deg"] = arm.angle_sigma_deg
+            values[f"{name}_bow_per_m"] = arm.curvature_per_m
+            fit[f"{name}_bow_per_m"] = (
+                arm.curvature_sigma_per_m if arm.bow_measured else float("inf")
+            )
+    floor = floor_sigmas(H_robot_normalized)
+    return {q: Measured(values[q], float(np.hypot(fit[q], floor[q]))) for q in values}
+
+
 MAX_RESIDUAL_PX = (
     2.0  # corner fit RMS above this: not a flat chessboard (mat folded, wrong lattice)
 )
 MIN_CORNERS = 8
 MAX_ARM_SIGMA_M = 0.0004  # an arm's line centres scattered more than this: not a clean laser line
-MAX_ARM_ANGLE_SE_DEG = 0.1  # an arm's direction less certain than this: seen too little
 MAX_BOW_SE_PER_M = (
     0.012  # an arm's bow less certain than this: refused (a wrong bow biases every frame)
 )
@@ -292,12 +402,6 @@ def _known_bows(rig: Rig) -> tuple[float, float]:
     )
 
 
-def _bow(curvature_per_m: float) -> float:
-    """A measured bow as written to rig.yaml: left out below ``MIN_BOW_PER_M`` (noise of a
-    straight arm, and an arm along a chessboard edge has lopsided profiles that look bent)."""
-    return round(float(curvature_per_m), 4) if abs(curvature_per_m) >= MIN_BOW_PER_M else 0.0
-
-
 def _check_result(
     corners_px: np.ndarray,
     residual_px: float,
@@ -331,12 +435,6 @@ def _check_result(
             raise CalibrationError(
                 f"the laser's {name} arm is scattered by {arm.sigma_m * 1000:.2f} mm "
                 f"(at most {MAX_ARM_SIGMA_M * 1000:.1f}); glare or shadow over it? "
-                "take the frame at another spot"
-            )
-        if arm.angle_se_deg > MAX_ARM_ANGLE_SE_DEG:
-            raise CalibrationError(
-                f"the laser's {name} arm is seen too little to measure its direction "
-                f"(+-{arm.angle_se_deg:.3f} deg; glare, shadow or markers over it?); "
                 "take the frame at another spot"
             )
         if abs(arm.angle_deg - nominal) > MAX_ARM_TURN_DEG:
@@ -781,8 +879,11 @@ def _rig_with(
 
 __all__ = [
     "TopDownCalibration",
+    "TopDownFrames",
     "calibrate_topdown",
+    "calibrate_topdown_frames",
     "camera_over_floor",
+    "measure_topdown",
     "chessboard_saddles",
     "find_crosshair_square",
     "find_laser_seed",
