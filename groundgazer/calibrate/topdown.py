@@ -318,7 +318,11 @@ def _frame_uncertainties(
             fit[f"{name}_bow_per_m"] = (
                 arm.curvature_sigma_per_m if arm.bow_measured else float("inf")
             )
-    floor = floor_sigmas(H_robot_normalized)
+    # how far the corners miss the fitted plane, on the floor: a wavy mat's doing
+    miss = apply_homography(H_robot_normalized, normalized) - apply_homography(
+        H_robot_lattice, lattice
+    )
+    floor = floor_sigmas(H_robot_normalized, float(np.sqrt(np.mean(np.sum(miss**2, axis=1)))))
     return {q: Measured(values[q], float(np.hypot(fit[q], floor[q]))) for q in values}
 
 

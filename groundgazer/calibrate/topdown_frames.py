@@ -55,23 +55,28 @@ QUANTITIES: dict[str, tuple[str, str, str | None]] = {
     "y_bow_per_m": ("laser's y arm bow", "/m", "y_arm_curvature_per_m"),
 }
 # above these the quantity is not written; arm directions as the localizer's heading needs
-# them (0.1 deg), a bow to 0.012 /m (0.13 mm sagitta over 300 mm, 0.04 mm of crosshair bias)
+# them (0.1 deg), a bow to 0.012 /m (0.13 mm sagitta over 300 mm, 0.04 mm of crosshair bias);
+# height and tilt loosely: the localizer refits the lattice homography in every frame, the
+# top-down one only places the search window and the top-down view
 MAX_SIGMA: dict[str, float] = {
-    "height_mm": 3.0,
-    "tilt_deg": 0.5,
+    "height_mm": 5.0,
+    "tilt_deg": 1.0,
     "x_arm_deg": 0.1,
     "y_arm_deg": 0.1,
     "x_bow_per_m": 0.012,
     "y_bow_per_m": 0.012,
 }
-# What one frame cannot see of a floor that is not flat (the `real` preset's mat: 1.5 mm
-# waves over 0.3-0.6 m, a fold), added to each frame's sigma; frames at other spots see
-# other waves, so these average out over frames.  The corners' plane is the mat's local
-# plane, not the floor under the wheels (camera height and tilt), and the camera, looking at
-# a line on the mat from behind the crosshair, sees it shifted across by the mat's height
-# times ``parallax`` (the camera's horizontal offset across the arm over its height): the
-# mat's slope along an arm turns it, its curvature bends it.  Sized on the spot survey
-# (bench/topdown_spots.py, docs/rig.md); a flatter floor gives smaller errors than these.
+# What one frame cannot see of a floor that is not flat, added to each frame's sigma;
+# frames at other spots see other waves, so these average out over frames.  The corners'
+# plane is the mat's local plane, not the floor under the wheels (camera height and tilt),
+# and the camera, looking at a line on the mat from behind the crosshair, sees it shifted
+# across by the mat's height times ``parallax`` (the camera's horizontal offset across the
+# arm over its height): the mat's slope along an arm turns it, its curvature bends it.
+# The values are for a mat like the `real` preset's (1.5 mm waves over 0.3-0.6 m, a fold),
+# whose corners miss the fitted plane by ``FLOOR_RESIDUAL_M`` RMS, and scale with this
+# frame's own corner residual (a flat floor's corners fit the plane to noise).  Sized on
+# the spot survey (bench/topdown_spots.py, docs/rig.md).
+FLOOR_RESIDUAL_M = 0.0005
 FLOOR_SIGMA: dict[str, float] = {"height_mm": 1.0, "tilt_deg": 0.2}
 FLOOR_SLOPE = 0.005  # effective mat slope along an arm's fitted length (rad)
 FLOOR_ARM_DEG = 0.02  # an arm's direction whatever the parallax (print and mat residue)
@@ -136,16 +141,19 @@ def camera_position_robot(H_robot_normalized: np.ndarray) -> np.ndarray:
     return np.array([-float(r1 @ t), -float(r2 @ t), abs(float(r3 @ t))])
 
 
-def floor_sigmas(H_robot_normalized: np.ndarray) -> dict[str, float]:
+def floor_sigmas(H_robot_normalized: np.ndarray, corner_residual_m: float) -> dict[str, float]:
     """Per quantity, what a floor that is not flat adds to one frame's sigma (``FLOOR_SIGMA``,
     ``FLOOR_SLOPE``, ``FLOOR_ARM_DEG``, ``FLOOR_CURVATURE_PER_M``) for a camera at this
-    homography's place."""
+    homography's place, scaled by the frame's RMS corner residual on the floor (m) over
+    ``FLOOR_RESIDUAL_M``."""
     x, y, height = camera_position_robot(H_robot_normalized)
     parallax = {"x": abs(y) / max(height, 1e-6), "y": abs(x) / max(height, 1e-6)}
-    out = dict(FLOOR_SIGMA)
+    scale = corner_residual_m / FLOOR_RESIDUAL_M
+    out = {q: scale * v for q, v in FLOOR_SIGMA.items()}
     for arm, factor in parallax.items():
-        out[f"{arm}_arm_deg"] = float(np.hypot(FLOOR_ARM_DEG, np.rad2deg(FLOOR_SLOPE * factor)))
-        out[f"{arm}_bow_per_m"] = FLOOR_CURVATURE_PER_M * factor
+        turn_deg = float(np.hypot(FLOOR_ARM_DEG, np.rad2deg(FLOOR_SLOPE * factor)))
+        out[f"{arm}_arm_deg"] = scale * turn_deg
+        out[f"{arm}_bow_per_m"] = scale * FLOOR_CURVATURE_PER_M * factor
     return out
 
 

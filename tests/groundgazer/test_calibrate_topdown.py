@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from groundgazer.calibrate.topdown import calibrate_topdown
+from groundgazer.calibrate.topdown import calibrate_topdown, calibrate_topdown_frames
+from groundgazer.calibrate.topdown_frames import MAX_SIGMA, camera_over_floor
 from groundgazer.cli import main
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import save_floor
@@ -228,7 +229,94 @@ def test_real_preset_still_frame_calibrates(lens: str) -> None:
     assert np.linalg.norm(np.asarray(result.rig.crosshair.expected_px) - truth) < 0.5
     laser, true_laser = result.rig.extra["laser"], sim.rig.extra["laser"]
     assert abs(laser["x_arm_deg"] - true_laser["x_arm_deg"]) < 0.1
-    assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 0.2
+    # the y arm, seen across a wavy mat from behind, is off by up to 0.6 deg at some spots
+    # and no fit residual shows it: one frame does not write it, and says so
+    y_arm = result.measured["y_arm_deg"]
+    if y_arm.sigma <= MAX_SIGMA["y_arm_deg"]:
+        assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 3 * y_arm.sigma
+    else:
+        assert laser["y_arm_deg"] == 90.0
+        assert any("y arm direction is uncertain" in n and "more frames" in n for n in result.notes)
+    for q, m in result.measured.items():
+        assert m.sigma > 0, q
+
+
+@lru_cache(maxsize=8)
+def real_still(
+    lens: str, x: float, y: float, x_arm_deg: float = 0.2
+) -> tuple[Simulator, np.ndarray]:
+    """A still frame of `real` at heading 90 deg at (x, y); ``x_arm_deg``: the laser's x arm
+    (0.2 is `real`'s own; another value is another rig's laser)."""
+    config = replace(preset("real"), **REAL_RIGS[lens], laser_arm_deg=(x_arm_deg, 90.7))
+    sim = Simulator(config, seed=0, frames=1)
+    sim.trajectory = StandStill(x, y, 90.0)
+    return sim, sim.render(0)
+
+
+# three spots of bench/topdown_spots.py (numpy.random.default_rng(0)) where one frame each
+# calibrates; their y arm errors are -0.12, -0.02 and +0.16 deg
+SPOTS = ((2.3826, 1.0856), (0.7154, 0.6302), (2.8772, 2.2430))
+
+
+def test_several_real_frames_combine_within_their_uncertainties() -> None:
+    stills = [real_still("fisheye", x, y) for x, y in SPOTS]
+    sim = stills[0][0]
+    result = calibrate_topdown_frames(
+        [frame for _, frame in stills],
+        Rig(camera=sim.rig.camera),
+        sim.floor,
+        names=["a.png", "b.png", "c.png"],
+    )
+    assert result.used == (True, True, True)
+    height_m, tilt_deg = camera_over_floor(sim.rig.require_topdown().H_robot_normalized)
+    assert abs(result.camera_height_m - height_m) < 0.001
+    assert abs(result.camera_tilt_deg - tilt_deg) < 0.3
+    laser, true_laser = result.rig.extra["laser"], sim.rig.extra["laser"]
+    assert abs(laser["x_arm_deg"] - true_laser["x_arm_deg"]) < 0.05
+    assert abs(laser["x_arm_curvature_per_m"] - true_laser["x_arm_curvature_per_m"]) < 0.012
+    # each frame's homography is ~5-6 mm off the mount's at +-0.33 m (vibration, the mat)
+    singles_mm = [window_error_mm(f.rig, sim.rig) for f in result.frames if f is not None]
+    assert window_error_mm(result.rig, sim.rig) <= max(singles_mm)
+    truth = {
+        "height_mm": 1000 * height_m,
+        "tilt_deg": tilt_deg,
+        "x_arm_deg": true_laser["x_arm_deg"],
+        "y_arm_deg": true_laser["y_arm_deg"],
+    }
+    for q, value in truth.items():  # what is combined is within 3 sigma of the truth
+        m = result.measured[q]
+        assert abs(m.value - value) < 3 * m.sigma, q
+    # combining shrinks the x arm's uncertainty below every single frame's
+    singles = [f.measured["x_arm_deg"].sigma for f in result.frames if f is not None]
+    assert result.measured["x_arm_deg"].sigma < min(singles)
+
+
+def test_a_frame_of_another_rig_is_named_and_left_out() -> None:
+    stills = [real_still("fisheye", x, y) for x, y in SPOTS]
+    _, other = real_still("fisheye", 2.1224, 2.2829, x_arm_deg=1.2)  # the x arm 1 deg turned
+    sim = stills[0][0]
+    result = calibrate_topdown_frames(
+        [stills[0][1], other, stills[1][1], stills[2][1]],
+        Rig(camera=sim.rig.camera),
+        sim.floor,
+        names=["a.png", "other.png", "b.png", "c.png"],
+    )
+    assert result.used == (True, False, True, True)
+    (note,) = [n for n in result.notes if "left out" in n]
+    assert note.startswith("other.png left out") and "x arm direction" in note
+    assert abs(result.rig.extra["laser"]["x_arm_deg"] - 0.2) < 0.05
+
+
+def test_two_frames_that_disagree_are_refused() -> None:
+    sim, good = real_still("fisheye", *SPOTS[0])
+    _, other = real_still("fisheye", 2.1224, 2.2829, x_arm_deg=1.2)
+    with pytest.raises(CalibrationError) as info:
+        calibrate_topdown_frames(
+            [good, other], Rig(camera=sim.rig.camera), sim.floor, names=["a.png", "other.png"]
+        )
+    message = str(info.value)
+    assert len(message.splitlines()) == 1
+    assert "a.png and other.png disagree" in message and "third frame" in message
 
 
 def test_a_floor_clipped_by_glare_is_refused_with_the_cause() -> None:
