@@ -8,15 +8,15 @@ tests/groundgazer/test_localize_rigs.py).
 Single frames: for each spot the refusal, or how far the camera height and tilt
 this frame measures are from the frame's truth (vibration and body tilt
 included) and the laser arms' directions and bows from the sim's, each with the
-one-sigma uncertainty the frame gives it (error / sigma in brackets), and which
-quantities ``calibrate topdown`` would not write.  Then the coverage: how often
-|error| <= 2 sigma over the quantities measured.
+one-sigma uncertainty the frame gives it (error+-sigma; "-": not measured), and
+which quantities ``calibrate topdown`` would not write or would write with a
+note.  Then the coverage: how often |error| <= 1 and 2 sigma.
 
 Several frames: the spots taken --group at a time (and all at once), combined as
 ``calibrate topdown IMAGE IMAGE ...`` does; errors of what is written against the
 sim's rig (the mount without vibration).
 
-usage: .venv/bin/python bench/topdown_spots.py [--spots 6] [--seed 0] [--group 3]
+usage: .venv/bin/python bench/topdown_spots.py [--spots 6] [--seed 0] [--group 3] [--drive 40]
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from groundgazer.calibrate.topdown_frames import (
     combine_frames,
 )
 from groundgazer.errors import CalibrationError
+from groundgazer.localize import Localizer
 from groundgazer.rig import Rig
 from groundgazer.sim import Simulator, pinhole_rig, preset
 
@@ -76,7 +77,8 @@ def true_values(sim: Simulator, *, frame_truth: bool) -> dict[str, float]:
     }
 
 
-def describe(measured: dict[str, Measured], truth: dict[str, float], covered: list[bool]) -> str:
+def describe(measured: dict[str, Measured], truth: dict[str, float], covered: list[float]) -> str:
+    """Each quantity's error and sigma; appends |error| / sigma to ``covered``."""
     parts = []
     for q in QUANTITIES:
         m = measured.get(q)
@@ -86,17 +88,52 @@ def describe(measured: dict[str, Measured], truth: dict[str, float], covered: li
             parts.append(f"{q} -")
             continue
         error = m.value - truth[q]
-        covered.append(abs(error) <= 2 * m.sigma)
-        parts.append(f"{q} {error:+.3g} ({error / m.sigma:+.1f}s)")
+        covered.append(abs(error) / m.sigma)
+        parts.append(f"{q} {error:+.3g}+-{m.sigma:.2g}")
     return ", ".join(parts)
 
 
 def not_written(notes: tuple[str, ...]) -> str:
-    names = [q for q, (what, _, _) in QUANTITIES.items() if any(f"the {what} " in n for n in notes)]
+    """Which quantities the notes say were kept (not written) or written though uncertain."""
+
+    def named(word: str) -> list[str]:
+        return [
+            q
+            for q, (what, _, _) in QUANTITIES.items()
+            if any(f"the {what} " in n and word in n for n in notes)
+        ]
+
+    kept, shaky = named("kept"), named("written all the same")
     left = sum("left out" in n for n in notes)
-    return (f"; not written: {' '.join(names)}" if names else "") + (
-        f"; {left} frames left out" if left else ""
+    return (
+        (f"; not written: {' '.join(kept)}" if kept else "")
+        + (f"; written, flagged uncertain: {' '.join(shaky)}" if shaky else "")
+        + (f"; {left} frames left out" if left else "")
     )
+
+
+def drive(lens: str, overrides: dict, rigs: dict[str, Rig], frames: int) -> None:
+    """The `real` drive (seed 0) localized with each of ``rigs`` and with the sim's true
+    rig (the drive's ``motion`` section, which calibration does not write, is the sim's):
+    MAE of the position (mm), frames with a pose, wrong squares."""
+    sim = Simulator(replace(preset("real"), **overrides), seed=0, frames=frames)
+    images = [sim.render(k) for k in range(frames)]
+    motion = {"motion": sim.rig.extra["motion"]}
+    for name, rig in {"true rig": sim.rig, **rigs}.items():
+        localizer = Localizer(replace(rig, extra={**rig.extra, **motion}), sim.floor)
+        for k, image in enumerate(images):
+            localizer.process(image, t=k / sim.fps, frame=k)
+        errors, wrong = [], 0
+        for pose in localizer.revised_poses():
+            truth = sim.truth(pose.frame)
+            if pose.x_m is None or pose.y_m is None or truth.x_m is None or truth.y_m is None:
+                continue
+            errors.append(np.hypot(pose.x_m - truth.x_m, pose.y_m - truth.y_m) * 1000)
+            wrong += pose.square != truth.square
+        print(
+            f"{lens} drive ({frames} frames) with {name}: MAE {np.mean(errors):.3f} mm, "
+            f"{len(errors)} poses, {wrong} wrong squares"
+        )
 
 
 def main() -> None:
@@ -104,13 +141,21 @@ def main() -> None:
     parser.add_argument("--spots", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--group", type=int, default=3)
+    parser.add_argument(
+        "--drive",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also localize the N-frame `real` drive with each lens's first single-frame rig, "
+        "its first --group rig and the sim's true rig",
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     spots = [
         (float(rng.uniform(0.6, 3.4)), float(rng.uniform(0.6, 2.4))) for _ in range(args.spots)
     ]
     print(f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    written, covered = 0, list[bool]()
+    written, covered = 0, list[float]()
     for lens, overrides in RIGS.items():
         frames: list[tuple[str, TopDownCalibration]] = []
         mount: dict[str, float] = {}
@@ -139,6 +184,10 @@ def main() -> None:
                 f"{cpu:.1f} s CPU{not_written(notes)}"
             )
         groups = [frames[k : k + args.group] for k in range(0, len(frames), args.group)]
+        rigs: dict[str, Rig] = {}
+        if frames:
+            name, first = frames[0]
+            rigs[f"1 frame {name}"] = combine_frames([first], prior, names=[name]).rig
         for group in [*groups, frames] if len(groups) > 1 else groups:
             if len(group) < 2:
                 continue
@@ -154,10 +203,15 @@ def main() -> None:
             print(
                 f"{lens} {len(group)} frames {' '.join(names)}: {line}{not_written(combined.notes)}"
             )
-    n = len(covered)
+            if len(rigs) == 1:
+                rigs[f"{len(group)} frames {' '.join(names)}"] = combined.rig
+        if args.drive:
+            drive(lens, overrides, rigs, args.drive)
+    z = np.array(covered)
     print(
-        f"rig written for {written} of {len(spots) * len(RIGS)} spots; single-frame |error| <= 2 sigma "
-        f"in {sum(covered)} of {n} measured quantities ({100 * sum(covered) / max(n, 1):.0f} %)"
+        f"rig written for {written} of {len(spots) * len(RIGS)} spots; single frames: "
+        f"|error| <= 1 sigma in {(z <= 1).sum()} of {len(z)} measured quantities "
+        f"({100 * (z <= 1).mean():.0f} %), <= 2 sigma in {(z <= 2).sum()} ({100 * (z <= 2).mean():.0f} %)"
     )
 
 

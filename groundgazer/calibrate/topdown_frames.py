@@ -13,8 +13,10 @@ directions and bows.  Here
    top-down homography as the weighted mean of where each frame's homography puts a grid
    of robot floor points (``H_mean``);
 3. a quantity whose combined sigma is above its threshold (``MAX_SIGMA``) is not written:
-   the rig keeps what it had (for camera height and tilt: its whole top-down section, and
-   without one the run is refused) and a one-line note says why and that more frames help.
+   the rig keeps what it had (for camera height and tilt: its whole top-down section) and a
+   one-line note says why and that more frames help.  Where the rig had nothing, a bow
+   stays straight, while an arm direction, camera height and tilt are written all the same
+   (with the note): the nominal 0 / 90 deg is further off than an uncertain measurement.
 """
 
 from __future__ import annotations
@@ -173,7 +175,7 @@ def combine_frames(
 ) -> CombinedTopDown:
     """The rig from ``frames`` (each measured with ``prior`` as its rig), see the module
     docstring.  Raises CalibrationError (one line) when the frames disagree with no
-    majority, or camera height or tilt is too uncertain and ``prior`` has no top-down."""
+    majority."""
     if not frames:
         raise CalibrationError("no frame to calibrate from")
     used, notes = _leave_out_disagreeing(frames, names)
@@ -190,44 +192,50 @@ def combine_frames(
     def uncertain(q: str) -> bool:
         return q in measured and not measured[q].sigma <= MAX_SIGMA[q]
 
-    def why(q: str, kept_at: str) -> str:
+    def why(q: str, outcome: str) -> str:
         what, unit, _ = QUANTITIES[q]
         m = measured[q]
         if not m.known:
-            return f"the {what} could not be measured {where} (kept at {kept_at}); {more}"
+            return f"the {what} could not be measured {where} ({outcome}); {more}"
         return (
             f"the {what} is uncertain by {m.sigma:.3g} {unit} {where} (at most {MAX_SIGMA[q]:g}; "
-            f"kept at {kept_at}); {more}"
+            f"{outcome}); {more}"
         )
 
     base = kept[0].rig
     topdown, crosshair = _mean_topdown(kept), base.crosshair
     if crosshair.mode == "laser" and len(kept) > 1:
         crosshair = dataclasses.replace(crosshair, expected_px=_origin_px(base, topdown))
-    shaky = [q for q in ("height_mm", "tilt_deg") if uncertain(q)]
-    if shaky:
-        if prior.topdown is None:
-            what, unit, _ = QUANTITIES[shaky[0]]
-            raise CalibrationError(
-                f"the {what} is uncertain by {measured[shaky[0]].sigma:.3g} {unit} {where} "
-                f"(at most {MAX_SIGMA[shaky[0]]:g}) and the rig has no top-down section to keep; "
-                f"{more}"
-            )
+    for q in ("height_mm", "tilt_deg"):
+        if not uncertain(q):
+            continue
+        if prior.topdown is None:  # nothing better to keep
+            notes.append(why(q, "written all the same: the rig had no top-down section"))
+        else:
+            notes.append(why(q, "kept the rig's top-down section"))
+    if prior.topdown is not None and (uncertain("height_mm") or uncertain("tilt_deg")):
         topdown, crosshair = prior.topdown, prior.crosshair
-        notes += [why(q, "the rig's top-down section") for q in shaky]
     extra = dict(base.extra)
     if "laser" in base.extra:
         section = prior.extra.get("laser")
-        known = {**LASER_DEFAULTS, **(section if isinstance(section, dict) else {})}
+        had = section if isinstance(section, dict) else {}
+        known = {**LASER_DEFAULTS, **had}
         laser = {key: known[key] for key in LASER_DEFAULTS}
         for q, (_, unit, key) in QUANTITIES.items():
             if key is None or q not in measured:
                 continue
-            if uncertain(q):
-                notes.append(why(q, f"{laser[key]:g} {unit}"))
-            elif q.endswith("_bow_per_m"):
-                bow = measured[q].value
-                laser[key] = round(bow, 4) if abs(bow) >= MIN_BOW_PER_M else 0.0
+            bow = q.endswith("_bow_per_m")
+            if uncertain(q) and (bow or key in had or not measured[q].known):
+                # a bow kept straight unless measured: a wrong bow biases every frame
+                notes.append(why(q, f"kept at {laser[key]:g} {unit}"))
+            elif uncertain(q):
+                # no direction known before: the measurement, however uncertain, is
+                # nearer than the nominal 0 / 90 deg (a laser's arms are off by up to a degree)
+                notes.append(why(q, "written all the same: the rig had none"))
+                laser[key] = round(measured[q].value, 4)
+            elif bow:
+                value = measured[q].value
+                laser[key] = round(value, 4) if abs(value) >= MIN_BOW_PER_M else 0.0
             else:
                 laser[key] = round(measured[q].value, 4)
         extra["laser"] = laser

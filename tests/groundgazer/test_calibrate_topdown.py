@@ -231,11 +231,10 @@ def test_real_preset_still_frame_calibrates(lens: str) -> None:
     assert abs(laser["x_arm_deg"] - true_laser["x_arm_deg"]) < 0.1
     # the y arm, seen across a wavy mat from behind, is off by up to 0.6 deg at some spots
     # and no fit residual shows it: one frame does not write it, and says so
+    # and no fit residual shows it: one frame writes it (the rig had none) with a note
     y_arm = result.measured["y_arm_deg"]
-    if y_arm.sigma <= MAX_SIGMA["y_arm_deg"]:
-        assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 3 * y_arm.sigma
-    else:
-        assert laser["y_arm_deg"] == 90.0
+    assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 3 * y_arm.sigma
+    if y_arm.sigma > MAX_SIGMA["y_arm_deg"]:
         assert any("y arm direction is uncertain" in n and "more frames" in n for n in result.notes)
     for q, m in result.measured.items():
         assert m.sigma > 0, q
@@ -368,3 +367,75 @@ def test_a_real_drive_scores_with_the_calibrated_rig_as_with_the_true_one(lens: 
     assert score["calibrated"][1] >= score["true"][1]
     assert score["calibrated"][0] < score["true"][0] + 0.05
     assert score["calibrated"][2] <= score["true"][2]
+
+
+def _cli_files(tmp_path: Path) -> tuple[Path, Path, list[Path]]:
+    """rig.yaml (intrinsics only), floor.yaml and two clean frames at heading 90 deg."""
+    sim = standing()
+    rig_path, floor_path = tmp_path / "rig.yaml", tmp_path / "floor.yaml"
+    save_rig(Rig(camera=sim.rig.camera), rig_path)
+    save_floor(sim.floor, floor_path)
+    images = []
+    for name, (x, y) in (("a.png", (1.43, 1.27)), ("b.png", (2.11, 1.61))):
+        path = tmp_path / name
+        cv2.imwrite(str(path), standing_frame(x, y))
+        images.append(path)
+    return rig_path, floor_path, images
+
+
+def _topdown(*args: object) -> int:
+    return main(["calibrate", "topdown", *(str(a) for a in args)])
+
+
+def test_calibrate_topdown_command_with_several_frames(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    rig_path, floor_path, images = _cli_files(tmp_path)
+    out = tmp_path / "calibrated.yaml"
+    assert _topdown(*images, "--rig", rig_path, "--floor", floor_path, "-o", out) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"wrote {out}: from 2 of 2 frames")
+    assert "+-" in printed.splitlines()[0]
+    assert window_error_mm(load_rig(out), standing().rig) < 0.3
+    # the single-frame form prints as it always did
+    assert _topdown(images[0], "--rig", rig_path, "--floor", floor_path, "-o", out) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith(f"wrote {out}: crosshair at (") and "forward from marker" in first
+
+
+@pytest.mark.parametrize("bad", ["missing", "garbage"])
+def test_bad_image_among_several_is_a_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture, bad: str
+) -> None:
+    rig_path, floor_path, images = _cli_files(tmp_path)
+    broken = tmp_path / f"{bad}.png"
+    if bad == "garbage":
+        broken.write_bytes(b"not an image at all")
+    out = tmp_path / "calibrated.yaml"
+    code = _topdown(
+        images[0], broken, images[1], "--rig", rig_path, "--floor", floor_path, "-o", out
+    )
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1
+    assert str(broken) in err
+    assert not out.exists()
+
+
+def test_corners_with_several_frames_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    rig_path, floor_path, images = _cli_files(tmp_path)
+    corners = ",".join(["1"] * 8)
+    code = _topdown(
+        *images,
+        "--rig",
+        rig_path,
+        "--floor",
+        floor_path,
+        "-o",
+        tmp_path / "o.yaml",
+        "--corners",
+        corners,
+    )
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1 and "--corners" in err
