@@ -32,6 +32,7 @@ from groundgazer.calibrate.topdown import TopDownCalibration, measure_topdown
 from groundgazer.calibrate.topdown_frames import (
     QUANTITIES,
     Measured,
+    camera_bearing_deg,
     camera_over_floor,
     combine_frames,
 )
@@ -61,13 +62,19 @@ class StandStill:
 
 def true_values(sim: Simulator, *, frame_truth: bool) -> dict[str, float]:
     """The quantities' truth: camera height and tilt of this frame (``frame_truth``) or of
-    the mount, and the sim's laser."""
+    the mount (and its bearing), and the sim's laser."""
     if frame_truth:
         height_m, tilt_deg = sim.render_truth(0).camera_over_robot()
     else:
         height_m, tilt_deg = camera_over_floor(sim.rig.require_topdown().H_robot_normalized)
     laser = sim.rig.extra["laser"]
-    return {
+    # the bearing of the crosshair from the camera: the mount's only (vibration moves it)
+    bearing = (
+        {}
+        if frame_truth
+        else {"bearing_deg": camera_bearing_deg(sim.rig.require_topdown().H_robot_normalized)}
+    )
+    return bearing | {
         "height_mm": 1000 * height_m,
         "tilt_deg": tilt_deg,
         "x_arm_deg": laser["x_arm_deg"],
@@ -82,7 +89,7 @@ def describe(measured: dict[str, Measured], truth: dict[str, float], covered: li
     parts = []
     for q in QUANTITIES:
         m = measured.get(q)
-        if m is None:
+        if m is None or q not in truth:
             continue
         if not m.known:
             parts.append(f"{q} -")

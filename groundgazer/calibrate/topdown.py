@@ -1,4 +1,4 @@
-"""Top-down calibration: the robot frame's place in the image, from ONE frame taken at heading 90 deg.
+"""Top-down calibration: the robot frame's place in the image, from frames taken at heading 90 deg.
 
 Writes ``topdown.H_robot_normalized`` (undistorted normalized camera coordinates
 -> robot floor metres; robot origin = the crosshair centre, robot +x = world +y
@@ -22,6 +22,10 @@ section "Image transformation"; here the frame itself is enough):
    world +y = forward at heading 90 -- or else image up), then the localizer's
    own measurement gives the precise crosshair; the final frame puts the origin
    there.  Step 4 runs twice.
+5. every quantity measured gets a one-sigma uncertainty (``measure_topdown``), and
+   ``topdown_frames.combine_frames`` writes what is certain enough: of one frame
+   (``calibrate_topdown``) or of several at different spots, combined, frames that
+   disagree left out (``calibrate_topdown_frames``).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import numpy as np
 from groundgazer.calibrate.laser_arms import FreeArms, fit_free_arms
 from groundgazer.calibrate.topdown_frames import (
     Measured,
+    camera_bearing_deg,
     camera_over_floor,
     combine_frames,
     floor_sigmas,
@@ -288,7 +293,7 @@ def _frame_uncertainties(
     m: FrameMeasurement, rig: Rig, arms: FreeArms | None
 ) -> dict[str, Measured]:
     """Each quantity of ``rig`` (the last pass's, measured by ``m``) with its one-sigma
-    uncertainty: camera height and tilt from a delete-one jackknife over the corners (the
+    uncertainty: camera height, tilt and bearing from a delete-one jackknife over the corners (the
     homography refitted without each; corners a wavy mat or a ragged print edge moved make
     it spread), the arms' directions and bows from their fits (``FreeArm.angle_sigma_deg``);
     a bow the frame did not measure has an infinite sigma.  Each with what a floor that is
@@ -299,16 +304,28 @@ def _frame_uncertainties(
     inliers = m.homography.inliers
     lattice = m.corners.lattice[inliers].astype(np.float64)
     normalized = m.corners.normalized[inliers]
-    height_m, tilt_deg = camera_over_floor(H_robot_normalized)
+
+    def pose(H_robot_normalized: np.ndarray) -> tuple[float, float, float]:
+        height_m, tilt_deg = camera_over_floor(H_robot_normalized)
+        return 1000.0 * height_m, tilt_deg, camera_bearing_deg(H_robot_normalized)
+
+    values = dict(
+        zip(("height_mm", "tilt_deg", "bearing_deg"), pose(H_robot_normalized), strict=True)
+    )
     leave_one_out = []
     for k in range(len(lattice)):
         keep = np.arange(len(lattice)) != k
         H, _ = cv2.findHomography(lattice[keep], normalized[keep], 0)
         if H is not None:
-            leave_one_out.append(camera_over_floor(H_robot_lattice @ np.linalg.inv(H)))
-    spread = jackknife_sigma(np.array(leave_one_out).reshape(-1, 2))
-    fit = {"height_mm": 1000.0 * float(spread[0]), "tilt_deg": float(spread[1])}
-    values = {"height_mm": 1000.0 * height_m, "tilt_deg": tilt_deg}
+            leave_one_out.append(pose(H_robot_lattice @ np.linalg.inv(H)))
+    loo = np.array(leave_one_out).reshape(-1, 3)
+    loo[:, 2] = values["bearing_deg"] + (loo[:, 2] - values["bearing_deg"] + 180.0) % 360.0 - 180.0
+    spread = jackknife_sigma(loo)
+    fit = {
+        "height_mm": float(spread[0]),
+        "tilt_deg": float(spread[1]),
+        "bearing_deg": float(spread[2]),
+    }
     if arms is not None:
         laser = rig.extra["laser"]
         for name, arm in (("x", arms.x), ("y", arms.y)):

@@ -51,6 +51,9 @@ class Measured:
 QUANTITIES: dict[str, tuple[str, str, str | None]] = {
     "height_mm": ("camera's height over the floor", "mm", None),
     "tilt_deg": ("camera's tilt", "deg", None),
+    # not written on its own (it is part of the homography): frames that disagree on it were
+    # taken at another heading, with the forward axis taken wrongly, or with another mount
+    "bearing_deg": ("bearing of the crosshair from the camera", "deg", None),
     "x_arm_deg": ("laser's x arm direction", "deg", "x_arm_deg"),
     "y_arm_deg": ("laser's y arm direction", "deg", "y_arm_deg"),
     "x_bow_per_m": ("laser's x arm bow", "/m", "x_arm_curvature_per_m"),
@@ -63,6 +66,7 @@ QUANTITIES: dict[str, tuple[str, str, str | None]] = {
 MAX_SIGMA: dict[str, float] = {
     "height_mm": 5.0,
     "tilt_deg": 1.0,
+    "bearing_deg": float("inf"),
     "x_arm_deg": 0.1,
     "y_arm_deg": 0.1,
     "x_bow_per_m": 0.012,
@@ -143,6 +147,13 @@ def camera_position_robot(H_robot_normalized: np.ndarray) -> np.ndarray:
     return np.array([-float(r1 @ t), -float(r2 @ t), abs(float(r3 @ t))])
 
 
+def camera_bearing_deg(H_robot_normalized: np.ndarray) -> float:
+    """The direction (deg, CCW from robot +x) from the camera's foot point to the crosshair
+    (the robot origin): 0 for a camera behind the crosshair looking forward."""
+    x, y, _ = camera_position_robot(H_robot_normalized)
+    return float(np.rad2deg(np.arctan2(-y, -x)))
+
+
 def floor_sigmas(H_robot_normalized: np.ndarray, corner_residual_m: float) -> dict[str, float]:
     """Per quantity, what a floor that is not flat adds to one frame's sigma (``FLOOR_SIGMA``,
     ``FLOOR_SLOPE``, ``FLOOR_ARM_DEG``, ``FLOOR_CURVATURE_PER_M``) for a camera at this
@@ -152,6 +163,8 @@ def floor_sigmas(H_robot_normalized: np.ndarray, corner_residual_m: float) -> di
     parallax = {"x": abs(y) / max(height, 1e-6), "y": abs(x) / max(height, 1e-6)}
     scale = corner_residual_m / FLOOR_RESIDUAL_M
     out = {q: scale * v for q, v in FLOOR_SIGMA.items()}
+    # a mat tilted under the view moves the camera's foot point by its height times the tilt
+    out["bearing_deg"] = out["tilt_deg"] * height / max(float(np.hypot(x, y)), 1e-3)
     for arm, factor in parallax.items():
         turn_deg = float(np.hypot(FLOOR_ARM_DEG, np.rad2deg(FLOOR_SLOPE * factor)))
         out[f"{arm}_arm_deg"] = scale * turn_deg
@@ -178,6 +191,7 @@ def combine_frames(
     majority."""
     if not frames:
         raise CalibrationError("no frame to calibrate from")
+    frames = _bearings_unwrapped(frames)
     used, notes = _leave_out_disagreeing(frames, names)
     kept = [f for f, u in zip(frames, used, strict=True) if u]
     measured: dict[str, Measured] = {}
@@ -241,6 +255,30 @@ def combine_frames(
         extra["laser"] = laser
     rig = dataclasses.replace(base, topdown=topdown, crosshair=crosshair, extra=extra)
     return CombinedTopDown(rig, measured, tuple(used), tuple(notes))
+
+
+@dataclass(frozen=True)
+class _Frame:
+    rig: Rig
+    measured: Mapping[str, Measured]
+
+
+def _bearings_unwrapped(frames: Sequence[FrameResult]) -> list[FrameResult]:
+    """The frames with each bearing within 180 deg of the first frame's (a camera looking
+    backwards has bearings around +-180 deg, which a mean would split)."""
+    if not frames or "bearing_deg" not in frames[0].measured:
+        return list(frames)
+    ref = frames[0].measured["bearing_deg"].value
+    out: list[FrameResult] = []
+    for f in frames:
+        measured = dict(f.measured)
+        if "bearing_deg" in measured:
+            b = measured["bearing_deg"]
+            measured["bearing_deg"] = Measured(
+                ref + (b.value - ref + 180.0) % 360.0 - 180.0, b.sigma
+            )
+        out.append(_Frame(f.rig, measured))
+    return out
 
 
 def _weighted_mean(values: Sequence[Measured]) -> Measured | None:
@@ -362,6 +400,7 @@ __all__ = [
     "CombinedTopDown",
     "Measured",
     "H_mean",
+    "camera_bearing_deg",
     "camera_over_floor",
     "camera_position_robot",
     "floor_sigmas",

@@ -242,13 +242,13 @@ def test_real_preset_still_frame_calibrates(lens: str) -> None:
 
 @lru_cache(maxsize=8)
 def real_still(
-    lens: str, x: float, y: float, x_arm_deg: float = 0.2
+    lens: str, x: float, y: float, x_arm_deg: float = 0.2, heading_deg: float = 90.0
 ) -> tuple[Simulator, np.ndarray]:
-    """A still frame of `real` at heading 90 deg at (x, y); ``x_arm_deg``: the laser's x arm
-    (0.2 is `real`'s own; another value is another rig's laser)."""
+    """A still frame of `real` at (x, y), heading 90 deg unless told; ``x_arm_deg``: the
+    laser's x arm (0.2 is `real`'s own; another value is another rig's laser)."""
     config = replace(preset("real"), **REAL_RIGS[lens], laser_arm_deg=(x_arm_deg, 90.7))
     sim = Simulator(config, seed=0, frames=1)
-    sim.trajectory = StandStill(x, y, 90.0)
+    sim.trajectory = StandStill(x, y, heading_deg)
     return sim, sim.render(0)
 
 
@@ -304,6 +304,22 @@ def test_a_frame_of_another_rig_is_named_and_left_out() -> None:
     (note,) = [n for n in result.notes if "left out" in n]
     assert note.startswith("other.png left out") and "x arm direction" in note
     assert abs(result.rig.extra["laser"]["x_arm_deg"] - 0.2) < 0.05
+
+
+def test_a_frame_not_at_heading_90_is_named_and_left_out() -> None:
+    stills = [real_still("pinhole", x, y) for x, y in ((2.3826, 1.0856), (2.8772, 2.2430))]
+    stills.append(real_still("pinhole", 2.1224, 2.2829))
+    _, turned = real_still("pinhole", 2.8772, 2.2430, heading_deg=91.5)
+    sim = stills[0][0]
+    result = calibrate_topdown_frames(
+        [turned, *(frame for _, frame in stills)],
+        Rig(camera=sim.rig.camera),
+        sim.floor,
+        names=["turned.png", "a.png", "b.png", "c.png"],
+    )
+    assert result.used == (False, True, True, True)
+    (note,) = [n for n in result.notes if "left out" in n]
+    assert note.startswith("turned.png left out") and "heading 90" in note
 
 
 def test_two_frames_that_disagree_are_refused() -> None:
