@@ -1,8 +1,8 @@
 """Several frames for ``calibrate topdown``: what each measured, with its uncertainty, combined.
 
-Every frame (``topdown.measure_topdown``) measures six quantities, each with a one-sigma
-uncertainty: the camera's height over the floor and its tilt, and the laser arms'
-directions and bows.  Here
+Every frame (``topdown.measure_topdown``) measures the quantities of ``QUANTITIES``, each
+with a one-sigma uncertainty: the camera's height over the floor, its tilt and the bearing
+of the crosshair from it, and the laser arms' directions and bows.  Here
 
 1. frames that disagree are named and left out: a frame whose value of a quantity is more
    than ``DISAGREE_Z`` combined sigmas (its own and theirs) from the weighted mean of the
@@ -110,8 +110,8 @@ class FrameResult(Protocol):
 
 @dataclass(frozen=True)
 class CombinedTopDown:
-    """The rig to write, the combined quantities, which
-    frames were used, and one-line notes: frames left out and quantities not written."""
+    """The rig to write, the combined quantities, which frames were used, and one-line
+    notes: frames left out and quantities not written (or written though uncertain)."""
 
     rig: Rig
     measured: dict[str, Measured]
