@@ -209,8 +209,11 @@ def combine_frames(
     def why(q: str, outcome: str) -> str:
         what, unit, _ = QUANTITIES[q]
         m = measured[q]
-        if not m.known:
-            return f"the {what} could not be measured {where} ({outcome}); {more}"
+        if not m.known:  # an arm seen on one side only: slope and bow fit it alike
+            return (
+                f"the {what} could not be measured {where} ({outcome}); {more}, "
+                "or one with both sides of that arm clear"
+            )
         return (
             f"the {what} is uncertain by {m.sigma:.3g} {unit} {where} (at most {MAX_SIGMA[q]:g}; "
             f"{outcome}); {more}"
