@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from groundgazer.calibrate.topdown import calibrate_topdown
+from groundgazer.calibrate.topdown import calibrate_topdown, calibrate_topdown_frames
+from groundgazer.calibrate.topdown_frames import MAX_SIGMA, camera_over_floor
 from groundgazer.cli import main
 from groundgazer.errors import CalibrationError
 from groundgazer.floor import save_floor
@@ -228,7 +229,109 @@ def test_real_preset_still_frame_calibrates(lens: str) -> None:
     assert np.linalg.norm(np.asarray(result.rig.crosshair.expected_px) - truth) < 0.5
     laser, true_laser = result.rig.extra["laser"], sim.rig.extra["laser"]
     assert abs(laser["x_arm_deg"] - true_laser["x_arm_deg"]) < 0.1
-    assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 0.2
+    # the y arm, seen across a wavy mat from behind, is off by up to 0.6 deg at some spots
+    # and no fit residual shows it: one frame does not write it, and says so
+    # and no fit residual shows it: one frame writes it (the rig had none) with a note
+    y_arm = result.measured["y_arm_deg"]
+    assert abs(laser["y_arm_deg"] - true_laser["y_arm_deg"]) < 3 * y_arm.sigma
+    if y_arm.sigma > MAX_SIGMA["y_arm_deg"]:
+        assert any("y arm direction is uncertain" in n and "more frames" in n for n in result.notes)
+    for q, m in result.measured.items():
+        assert m.sigma > 0, q
+
+
+@lru_cache(maxsize=8)
+def real_still(
+    lens: str, x: float, y: float, x_arm_deg: float = 0.2, heading_deg: float = 90.0
+) -> tuple[Simulator, np.ndarray]:
+    """A still frame of `real` at (x, y), heading 90 deg unless told; ``x_arm_deg``: the
+    laser's x arm (0.2 is `real`'s own; another value is another rig's laser)."""
+    config = replace(preset("real"), **REAL_RIGS[lens], laser_arm_deg=(x_arm_deg, 90.7))
+    sim = Simulator(config, seed=0, frames=1)
+    sim.trajectory = StandStill(x, y, heading_deg)
+    return sim, sim.render(0)
+
+
+# three spots of bench/topdown_spots.py (numpy.random.default_rng(0)) where one frame each
+# calibrates; their y arm errors are -0.12, -0.02 and +0.16 deg
+SPOTS = ((2.3826, 1.0856), (0.7154, 0.6302), (2.8772, 2.2430))
+
+
+def test_several_real_frames_combine_within_their_uncertainties() -> None:
+    stills = [real_still("fisheye", x, y) for x, y in SPOTS]
+    sim = stills[0][0]
+    result = calibrate_topdown_frames(
+        [frame for _, frame in stills],
+        Rig(camera=sim.rig.camera),
+        sim.floor,
+        names=["a.png", "b.png", "c.png"],
+    )
+    assert result.used == (True, True, True)
+    height_m, tilt_deg = camera_over_floor(sim.rig.require_topdown().H_robot_normalized)
+    assert abs(result.camera_height_m - height_m) < 0.001
+    assert abs(result.camera_tilt_deg - tilt_deg) < 0.3
+    laser, true_laser = result.rig.extra["laser"], sim.rig.extra["laser"]
+    assert abs(laser["x_arm_deg"] - true_laser["x_arm_deg"]) < 0.05
+    assert abs(laser["x_arm_curvature_per_m"] - true_laser["x_arm_curvature_per_m"]) < 0.012
+    # each frame's homography is ~5-6 mm off the mount's at +-0.33 m (vibration, the mat)
+    singles_mm = [window_error_mm(f.rig, sim.rig) for f in result.frames if f is not None]
+    assert window_error_mm(result.rig, sim.rig) <= max(singles_mm)
+    truth = {
+        "height_mm": 1000 * height_m,
+        "tilt_deg": tilt_deg,
+        "x_arm_deg": true_laser["x_arm_deg"],
+        "y_arm_deg": true_laser["y_arm_deg"],
+    }
+    for q, value in truth.items():  # what is combined is within 3 sigma of the truth
+        m = result.measured[q]
+        assert abs(m.value - value) < 3 * m.sigma, q
+    # combining shrinks the x arm's uncertainty below every single frame's
+    singles = [f.measured["x_arm_deg"].sigma for f in result.frames if f is not None]
+    assert result.measured["x_arm_deg"].sigma < min(singles)
+
+
+def test_a_frame_of_another_rig_is_named_and_left_out() -> None:
+    stills = [real_still("fisheye", x, y) for x, y in SPOTS]
+    _, other = real_still("fisheye", 2.1224, 2.2829, x_arm_deg=1.2)  # the x arm 1 deg turned
+    sim = stills[0][0]
+    result = calibrate_topdown_frames(
+        [stills[0][1], other, stills[1][1], stills[2][1]],
+        Rig(camera=sim.rig.camera),
+        sim.floor,
+        names=["a.png", "other.png", "b.png", "c.png"],
+    )
+    assert result.used == (True, False, True, True)
+    (note,) = [n for n in result.notes if "left out" in n]
+    assert note.startswith("other.png left out") and "x arm direction" in note
+    assert abs(result.rig.extra["laser"]["x_arm_deg"] - 0.2) < 0.05
+
+
+def test_a_frame_not_at_heading_90_is_named_and_left_out() -> None:
+    stills = [real_still("pinhole", x, y) for x, y in ((2.3826, 1.0856), (2.8772, 2.2430))]
+    stills.append(real_still("pinhole", 2.1224, 2.2829))
+    _, turned = real_still("pinhole", 2.8772, 2.2430, heading_deg=91.5)
+    sim = stills[0][0]
+    result = calibrate_topdown_frames(
+        [turned, *(frame for _, frame in stills)],
+        Rig(camera=sim.rig.camera),
+        sim.floor,
+        names=["turned.png", "a.png", "b.png", "c.png"],
+    )
+    assert result.used == (False, True, True, True)
+    (note,) = [n for n in result.notes if "left out" in n]
+    assert note.startswith("turned.png left out") and "heading 90" in note
+
+
+def test_two_frames_that_disagree_are_refused() -> None:
+    sim, good = real_still("fisheye", *SPOTS[0])
+    _, other = real_still("fisheye", 2.1224, 2.2829, x_arm_deg=1.2)
+    with pytest.raises(CalibrationError) as info:
+        calibrate_topdown_frames(
+            [good, other], Rig(camera=sim.rig.camera), sim.floor, names=["a.png", "other.png"]
+        )
+    message = str(info.value)
+    assert len(message.splitlines()) == 1
+    assert "a.png and other.png disagree" in message and "third frame" in message
 
 
 def test_a_floor_clipped_by_glare_is_refused_with_the_cause() -> None:
@@ -280,3 +383,75 @@ def test_a_real_drive_scores_with_the_calibrated_rig_as_with_the_true_one(lens: 
     assert score["calibrated"][1] >= score["true"][1]
     assert score["calibrated"][0] < score["true"][0] + 0.05
     assert score["calibrated"][2] <= score["true"][2]
+
+
+def _cli_files(tmp_path: Path) -> tuple[Path, Path, list[Path]]:
+    """rig.yaml (intrinsics only), floor.yaml and two clean frames at heading 90 deg."""
+    sim = standing()
+    rig_path, floor_path = tmp_path / "rig.yaml", tmp_path / "floor.yaml"
+    save_rig(Rig(camera=sim.rig.camera), rig_path)
+    save_floor(sim.floor, floor_path)
+    images = []
+    for name, (x, y) in (("a.png", (1.43, 1.27)), ("b.png", (2.11, 1.61))):
+        path = tmp_path / name
+        cv2.imwrite(str(path), standing_frame(x, y))
+        images.append(path)
+    return rig_path, floor_path, images
+
+
+def _topdown(*args: object) -> int:
+    return main(["calibrate", "topdown", *(str(a) for a in args)])
+
+
+def test_calibrate_topdown_command_with_several_frames(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    rig_path, floor_path, images = _cli_files(tmp_path)
+    out = tmp_path / "calibrated.yaml"
+    assert _topdown(*images, "--rig", rig_path, "--floor", floor_path, "-o", out) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"wrote {out}: from 2 of 2 frames")
+    assert "+-" in printed.splitlines()[0]
+    assert window_error_mm(load_rig(out), standing().rig) < 0.3
+    # the single-frame form prints as it always did
+    assert _topdown(images[0], "--rig", rig_path, "--floor", floor_path, "-o", out) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith(f"wrote {out}: crosshair at (") and "forward from marker" in first
+
+
+@pytest.mark.parametrize("bad", ["missing", "garbage"])
+def test_bad_image_among_several_is_a_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture, bad: str
+) -> None:
+    rig_path, floor_path, images = _cli_files(tmp_path)
+    broken = tmp_path / f"{bad}.png"
+    if bad == "garbage":
+        broken.write_bytes(b"not an image at all")
+    out = tmp_path / "calibrated.yaml"
+    code = _topdown(
+        images[0], broken, images[1], "--rig", rig_path, "--floor", floor_path, "-o", out
+    )
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1
+    assert str(broken) in err
+    assert not out.exists()
+
+
+def test_corners_with_several_frames_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    rig_path, floor_path, images = _cli_files(tmp_path)
+    corners = ",".join(["1"] * 8)
+    code = _topdown(
+        *images,
+        "--rig",
+        rig_path,
+        "--floor",
+        floor_path,
+        "-o",
+        tmp_path / "o.yaml",
+        "--corners",
+        corners,
+    )
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1 and "--corners" in err
