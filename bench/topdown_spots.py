@@ -39,25 +39,12 @@ from groundgazer.calibrate.topdown_frames import (
 from groundgazer.errors import CalibrationError
 from groundgazer.localize import Localizer
 from groundgazer.rig import Rig
-from groundgazer.sim import Simulator, pinhole_rig, preset
+from groundgazer.sim import Simulator, StandStill, pinhole_rig, preset
 
 RIGS: dict[str, dict] = {
     "fisheye": {},
     "pinhole": pinhole_rig(),
 }
-
-
-class StandStill:
-    """The robot at one pose (the simulator asks pose(t) and velocity(t))."""
-
-    def __init__(self, x: float, y: float, theta_deg: float) -> None:
-        self._pose = (x, y, theta_deg)
-
-    def pose(self, t: float) -> tuple[float, float, float]:
-        return self._pose
-
-    def velocity(self, t: float, **_: float) -> tuple[float, float, float]:
-        return (0.0, 0.0, 0.0)
 
 
 def true_values(sim: Simulator, *, frame_truth: bool) -> dict[str, float]:
@@ -168,7 +155,7 @@ def main() -> None:
         mount: dict[str, float] = {}
         for x, y in spots:
             sim = Simulator(replace(preset("real"), **overrides), seed=0, frames=1)
-            sim.trajectory = StandStill(x, y, 90.0)  # type: ignore[assignment]  # a stub Loop
+            sim.trajectory = StandStill(x, y, 90.0)
             image = sim.render(0)
             prior = Rig(camera=sim.rig.camera)
             start = time.process_time()

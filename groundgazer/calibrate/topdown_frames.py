@@ -31,6 +31,7 @@ import numpy as np
 
 from groundgazer.errors import CalibrationError
 from groundgazer.geometry import apply_homography
+from groundgazer.localize.vibration import PlanePose
 from groundgazer.rig import Rig, TopDown
 
 
@@ -119,32 +120,27 @@ class CombinedTopDown:
     notes: tuple[str, ...]
 
 
+def _plane_pose(H_robot_normalized: np.ndarray) -> PlanePose:
+    pose = PlanePose.from_homography(np.linalg.inv(np.asarray(H_robot_normalized, dtype=float)))
+    if pose is None:
+        raise CalibrationError("the top-down homography does not describe a camera over a floor")
+    return pose
+
+
 def camera_over_floor(H_robot_normalized: np.ndarray) -> tuple[float, float]:
     """The camera's height over the floor (m) and the tilt of its optical axis from straight
     down (deg), from the top-down homography: H_normalized_robot = lambda [r1 r2 t] for the
-    floor plane z = 0 (Zhang's plane-based calibration, with K already undone)."""
-    G = np.linalg.inv(np.asarray(H_robot_normalized, dtype=np.float64))
-    scale = 2.0 / (np.linalg.norm(G[:, 0]) + np.linalg.norm(G[:, 1]))
-    r1, r2, t = G[:, 0] * scale, G[:, 1] * scale, G[:, 2] * scale
-    r3 = np.cross(r1, r2)
-    r3 /= np.linalg.norm(r3)
-    height = abs(float(r3 @ t))
-    tilt = float(np.rad2deg(np.arccos(min(1.0, abs(float(r3[2]))))))
-    return height, tilt
+    floor plane z = 0 (Zhang's plane-based calibration, with K already undone; ``PlanePose``)."""
+    pose = _plane_pose(H_robot_normalized)
+    tilt = float(np.rad2deg(np.arccos(min(1.0, abs(float(pose.R_camera_floor[2, 2]))))))
+    return pose.height_m, tilt
 
 
 def camera_position_robot(H_robot_normalized: np.ndarray) -> np.ndarray:
     """``(3,)`` the camera centre in the robot frame (m; z its height over the floor), from
-    the top-down homography (as ``camera_over_floor``): camera = R robot + t, and the
-    robot origin (the crosshair) lies in front of the camera (t_z > 0)."""
-    G = np.linalg.inv(np.asarray(H_robot_normalized, dtype=np.float64))
-    scale = 2.0 / (np.linalg.norm(G[:, 0]) + np.linalg.norm(G[:, 1]))
-    if G[2, 2] < 0:
-        scale = -scale
-    r1, r2, t = G[:, 0] * scale, G[:, 1] * scale, G[:, 2] * scale
-    r3 = np.cross(r1, r2)
-    r3 /= np.linalg.norm(r3)
-    return np.array([-float(r1 @ t), -float(r2 @ t), abs(float(r3 @ t))])
+    the top-down homography (as ``camera_over_floor``)."""
+    pose = _plane_pose(H_robot_normalized)
+    return -pose.R_camera_floor.T @ pose.t_camera
 
 
 def camera_bearing_deg(H_robot_normalized: np.ndarray) -> float:

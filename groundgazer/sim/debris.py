@@ -108,7 +108,7 @@ def draw_debris(
     counts = np.cumsum([len(p.outline_m) for p in nearby])[:-1]
     projected = np.split(project(np.concatenate([p.outline_m for p in nearby])), counts)
     for particle, pixels in zip(nearby, projected, strict=True):
-        if not np.all(np.isfinite(pixels)):
+        if not np.all(np.abs(pixels) < 1e6):  # unseen, or beyond the horizon
             continue
         lo = np.floor(pixels.min(axis=0)).astype(int) - 2
         hi = np.ceil(pixels.max(axis=0)).astype(int) + 3

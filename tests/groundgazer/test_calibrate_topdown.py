@@ -18,20 +18,7 @@ from groundgazer.floor import save_floor
 from groundgazer.geometry import apply_homography, wrap_deg
 from groundgazer.localize import Localizer
 from groundgazer.rig import Rig, load_rig, save_rig
-from groundgazer.sim import Simulator, pinhole_rig, preset
-
-
-class StandStill:
-    """A trajectory stub: the robot stands at one pose (the simulator asks pose(t) and velocity(t))."""
-
-    def __init__(self, x: float, y: float, theta_deg: float):
-        self._pose = (x, y, theta_deg)
-
-    def pose(self, t: float) -> tuple[float, float, float]:
-        return self._pose
-
-    def velocity(self, t: float, **_: float) -> tuple[float, float, float]:
-        return (0.0, 0.0, 0.0)
+from groundgazer.sim import Simulator, StandStill, pinhole_rig, preset
 
 
 @lru_cache(maxsize=4)
