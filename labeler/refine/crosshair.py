@@ -12,16 +12,16 @@ Written for the labeler on its own (nothing from ``groundgazer.localize``):
    along both arms of each line (the centroid of the light's peak), each
    line the plane of its centres' viewing rays (a straight floor line through
    any lens), the crosshair where the planes meet; from there again.  Centres
-   beside a blue/white edge (half the line's light merges into the white
-   square) are corrected or, where they are most of a line, flagged and
-   counted as less sure.
-4. **How sure**: from the centres' residuals about their lines.
+   beside a blue/white step (the robot driving along the grid) are measured
+   from green with the step taken out through red (``lines.edge_free_centre``);
+   centres beside print (a QR code) are flagged.
+4. **How sure**: from the centres' residuals about their lines, plus
+   ``edge_sigma_px`` for a line that runs along a blue/white step.
 
-A line running along a blue/white edge loses half its light into the white square (the
-light measure cannot tell laser from white there) and its centre moves 1-6 px: where the
-other line is clean, the edge line takes its direction from it (perpendicular on the floor,
-through the rig) and its offset from its clean stretch; where that cannot be done the click
-is refused with the reason, so the person places P5 by eye.
+A line running beside print loses its light into the print's edges and its centre moves
+1-8 px: where the other line is clean, the print line takes its direction from it
+(perpendicular on the floor, through the rig) and its offset from its clean stretch; where
+that cannot be done the click is refused with the reason, so the person places P5 by eye.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 
 from groundgazer.camera import CameraModel
 from groundgazer.rig import Rig
-from labeler.refine.lines import Crossing, FittedLine, LineFit, RayGeometry, fit_crossing
+from labeler.refine.lines import Crossing, FittedLine, LineFit, RayGeometry, Surface, fit_crossing
 from labeler.refine.patch import Patch, cut_patch
 from labeler.refine.result import Refinement, refused
 
@@ -48,10 +48,11 @@ class CrosshairConfig:
     lines: LineFit = field(default_factory=LineFit)
 
 
-def laser_light(patch: np.ndarray, *, ridge_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """(h, w) float32 >= 0: the laser light of each pixel of a BGR patch, and the smoothed red
-    channel (the surface's brightness, which the green laser hardly changes: it tells where a
-    line runs along a blue/white edge).
+def laser_light(patch: np.ndarray, *, ridge_px: int) -> tuple[np.ndarray, Surface]:
+    """(h, w) float32 >= 0: the laser light of each pixel of a BGR patch, and its smoothed red
+    and green channels (red: the surface's brightness, which the green laser hardly changes: it
+    tells where a line runs along a blue/white edge, and lets ``edge_free_centre`` take the
+    step out of green).
 
     The light a ridge adds over its surroundings (white top-hat of each channel, summed), kept
     where the ridge is the laser's: green rather than grey ((dG - dR) / dG from 0.2 to 0.5:
@@ -71,7 +72,9 @@ def laser_light(patch: np.ndarray, *, ridge_px: int) -> tuple[np.ndarray, np.nda
     # and adds +135 on blue; in shares (1.0 and 0.82) a line along a blue/white edge stays
     # nearly symmetric, so its centre is not pulled onto the blue side
     share = green / np.maximum(255.0 - background[1], 20.0)
-    return (100.0 * share * gate).astype(np.float32), smooth[2]
+    return (100.0 * share * gate).astype(np.float32), Surface(
+        blue=smooth[0], green=smooth[1], red=smooth[2]
+    )
 
 
 def _hough_lines(
@@ -256,12 +259,13 @@ def refine_crosshair(
     else:
         center = crossing.center
     if rescued is None and any(line.along_edge for line in crossing.lines):
-        # measured on the simulator: such lines put the crossing 1-6 px off; better no refinement
+        # beside print (a QR code's modules) the light's centroid is pulled 1-8 px (simulator,
+        # seed 21): better no refinement
         return refused(
             "crosshair",
             click,
-            "a laser line runs along a square's edge here, which hides its centre: zoom in and place "
-            "P5 by eye (K keeps your click)",
+            "a laser line runs along printed edges here (a marker), which hide its centre: zoom in "
+            "and place P5 by eye (K keeps your click)",
             along_edge=[line.along_edge for line in crossing.lines],
         )
     shift = float(np.hypot(*(center - local)))
@@ -286,6 +290,7 @@ def refine_crosshair(
         details={
             "centres": [int(len(line.centres)) for line in crossing.lines],
             "along_edge": [line.along_edge for line in crossing.lines],
+            "along_step": [line.along_step for line in crossing.lines],
             "angle_deg": round(crossing.angle_deg, 2),
             "camera": camera is not None,
             "perpendicular_prior": rescued is not None,

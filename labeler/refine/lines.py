@@ -9,8 +9,8 @@ projected back to raw pixels.  Without a camera model, straight lines in pixels.
 
 The caller gives, per line, a profile image whose cross-sections peak on the line (laser
 light for a laser line; the intensity derivative across the line for an edge) and,
-optionally, the surface brightness, to tell centres beside a blue/white edge (see
-``line_centres``).
+optionally, the ``Surface`` (the red and green channels), to tell centres beside a
+blue/white edge and to measure them without the edge's pull (see ``line_centres``).
 
 How sure: each line's offset at the crossing is a least-squares intercept, its variance the
 centres' residual variance (px) times ``[(S^T S)^-1]_00`` for the stations ``S = [1, s]``,
@@ -50,18 +50,73 @@ class LineFit:
 
 
 @dataclass(frozen=True)
+class Surface:
+    """The smoothed blue, green and red channels of a colour patch (h, w) float32: red tells
+    the floor's blue/white step (the green laser adds little red: 6 of 255 on blue in the
+    simulator), green carries the laser's light, blue tells a blue square from black print."""
+
+    blue: np.ndarray
+    green: np.ndarray
+    red: np.ndarray
+
+
+def is_blue_white_step(blue: np.ndarray, red: np.ndarray) -> bool:
+    """Whether a cross-section's blue and red samples (N,) run from a blue square to a white
+    one (either way): blue has much more blue than red, white about as much and is bright.
+    Print (QR codes, black on white) is not: its edges are not the floor's blue/white steps."""
+    ends = max(len(blue) // 12, 2)
+    sides = [(float(np.median(blue[:ends])), float(np.median(red[:ends])))]
+    sides.append((float(np.median(blue[-ends:])), float(np.median(red[-ends:]))))
+    is_blue = [b - r > 60.0 for b, r in sides]
+    is_white = [r > 120.0 and abs(b - r) < 50.0 for b, r in sides]
+    return (is_blue[0] and is_white[1]) or (is_white[0] and is_blue[1])
+
+
+def edge_free_centre(green: np.ndarray, red: np.ndarray, offsets: np.ndarray) -> float | None:
+    """The laser line's centre (in ``offsets``' units) on one cross-section that crosses a
+    blue/white step, from the green and red samples along it (N,), or None when no ridge is left.
+
+    Beside the step, the light a top-hat measures mixes the line with the white square (and
+    the demosaicing's colour fringes along the step), which pulled centres 1-6 px.  Here the
+    surface's green is predicted from red, the channel the laser hardly lights: the step
+    scaled from red's levels to green's at the two ends of the cross-section; what green has
+    above that is the laser's light, and its centroid over the contiguous lobe above a
+    quarter of its peak is the centre.  Measured on the simulator's ``paper`` frames (seed 3,
+    298 cross-sections within 4 px of a step): 0.59 px mean |error| per cross-section, 0.2-0.5
+    px per line, against 1-6 px before."""
+    ends = max(len(offsets) // 12, 2)
+    red_left, red_right = float(np.median(red[:ends])), float(np.median(red[-ends:]))
+    green_left, green_right = float(np.median(green[:ends])), float(np.median(green[-ends:]))
+    if abs(red_right - red_left) < 1e-6:
+        return None
+    step = np.clip((red - red_left) / (red_right - red_left), 0.0, 1.0)
+    added = green - (green_left + (green_right - green_left) * step)
+    peak_at = int(np.argmax(added))
+    if added[peak_at] <= 0:
+        return None
+    lobe = peak_lobe(added, peak_at, 0.25 * float(added[peak_at]))
+    if lobe is None:
+        return None
+    weights = added[lobe] - 0.25 * float(added[peak_at])
+    return float(weights @ offsets[lobe] / np.sum(weights))
+
+
+@dataclass(frozen=True)
 class FittedLine:
     """One fitted line: its direction and normal at the crossing (unit, patch px), its centres
     (N, 2) patch px, their stations s (N,) and clean flags, the plane of its rays, whether it ran
-    along an edge."""
+    along an edge that pulls its centres, which centres were beside a blue/white step and
+    whether most were."""
 
     direction: np.ndarray
     normal: np.ndarray
     centres: np.ndarray
     stations: np.ndarray
-    clean: np.ndarray  # (N,) bool: centres not beside a blue/white edge
+    clean: np.ndarray  # (N,) bool: centres no edge pulled (none beside, or measured edge-free)
     plane: np.ndarray
-    along_edge: bool
+    along_edge: bool  # mostly beside an edge that pulls its centres (print)
+    stepped: np.ndarray  # (N,) bool: centres beside a blue/white step, measured edge-free
+    along_step: bool  # mostly beside a blue/white step: its offset is less sure
 
 
 @dataclass(frozen=True)
@@ -78,18 +133,20 @@ class Crossing:
 
 def line_centres(
     light: np.ndarray,
-    surface: np.ndarray | None,
+    surface: Surface | None,
     center: np.ndarray,
     direction: np.ndarray,
     config: LineFit,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel centres (N, 2) of the laser line through ``center`` along ``direction`` (patch
-    px), their stations s (N,), and which are clean (N,) bool: not beside a blue/white edge.
+    px), their stations s (N,), which are clean (N,) bool: not pulled by an edge beside them,
+    and which of those are beside a blue/white step (N,) bool (measured by ``edge_free_centre``).
 
-    Where the line runs along a blue/white edge (the ``surface`` brightness differs by more
-    than ``edge_contrast`` just beside the line's light), half of its light merges into the
-    white square and its centre is pulled sideways by a pixel or two: such centres are not
-    clean (``_fit_line`` fits their offset)."""
+    Where the line runs along a blue/white edge (the ``surface``'s red differs by more than
+    ``edge_contrast`` just beside the line's light), half of its light merges into the white
+    square and the light's centroid is pulled sideways by 1-6 px: such centres are measured by
+    ``edge_free_centre`` instead (from the green and red channels).  Beside other edges (print:
+    QR codes) the centroid is kept and the centre is not clean."""
     normal = np.array([-direction[1], direction[0]])
     outer = np.arange(config.inner_px, config.reach_px + 1e-9, config.station_step_px)
     stations = np.concatenate([-outer[::-1], outer])
@@ -100,7 +157,9 @@ def line_centres(
         + offsets[None, :, None] * normal[None, None, :]
     )
     profiles = sample(light, grid).astype(np.float64)  # (stations, offsets)
-    beside = None if surface is None else sample(surface, grid).astype(np.float64)
+    beside = None if surface is None else sample(surface.red, grid).astype(np.float64)
+    green = None if surface is None else sample(surface.green, grid).astype(np.float64)
+    blue = None if surface is None else sample(surface.blue, grid).astype(np.float64)
     peak_at = np.argmax(np.nan_to_num(profiles, nan=-1.0), axis=1)
     peak = profiles[np.arange(len(stations)), peak_at]
     # no line here (faded arm, occlusion), or it runs off the cross-section
@@ -110,7 +169,7 @@ def line_centres(
         & (peak_at >= 3)
         & (peak_at <= len(offsets) - 4)
     )
-    centres, kept, clean = [], [], []
+    centres, kept, clean, stepped = [], [], [], []
     for index in np.flatnonzero(usable):
         level = 0.25 * peak[index]
         lobe = peak_lobe(profiles[index], int(peak_at[index]), level)
@@ -119,16 +178,36 @@ def line_centres(
         weights = np.zeros_like(offsets)
         weights[lobe] = profiles[index][lobe] - 0.25 * peak[index]
         offset = float(weights @ offsets / np.sum(weights))
-        centres.append(center + stations[index] * direction + offset * normal)
-        kept.append(stations[index])
         left, right = max(lobe.start - 8, 0), min(lobe.stop + 7, len(offsets) - 1)
-        clean.append(
+        is_clean = (
             beside is None
             or abs(beside[index, left] - beside[index, right]) <= config.edge_contrast
         )
+        is_step = (
+            not is_clean
+            and green is not None
+            and blue is not None
+            and beside is not None
+            and is_blue_white_step(blue[index], beside[index])
+        )
+        if is_step:
+            assert green is not None and beside is not None  # for the type checker
+            measured = edge_free_centre(green[index], beside[index], offsets)
+            if measured is None:
+                continue
+            offset = measured
+        centres.append(center + stations[index] * direction + offset * normal)
+        kept.append(stations[index])
+        clean.append(is_clean or is_step)
+        stepped.append(is_step)
     centres_array = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     stations_array = np.asarray(kept, dtype=np.float64)
-    return centres_array, stations_array, np.asarray(clean, dtype=bool)
+    return (
+        centres_array,
+        stations_array,
+        np.asarray(clean, dtype=bool),
+        np.asarray(stepped, dtype=bool),
+    )
 
 
 def peak_lobe(profile: np.ndarray, peak_at: int, level: float) -> slice | None:
@@ -176,42 +255,33 @@ class RayGeometry:
 
 def fit_line(
     geometry: RayGeometry,
+    direction: np.ndarray,
     centres: np.ndarray,
     stations: np.ndarray,
     clean: np.ndarray,
-    normal: np.ndarray,
+    stepped: np.ndarray,
     *,
     config: LineFit,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool] | None:
-    """The plane of one line's viewing rays, the centres (moved, see below), stations and clean
-    flags of the centres that fit it, and whether its offset rests on centres beside an edge.  None with too few centres.
-
-    Centres beside a blue/white edge are pulled sideways by about the same amount all along
-    the edge, so they still tell the line's direction: when there are at least
-    ``min_clean_stations`` clean centres, the edge centres' common offset from the line (the
-    median difference of their residuals from the clean ones') is taken out and every centre
-    fits the line; with fewer, the line rests on the edge centres as they are.  A line whose
-    centres are mostly beside an edge is marked (its offset is less sure)."""
+) -> FittedLine | None:
+    """The plane of one line's viewing rays and the centres that fit it (``_robust_plane``), as
+    a FittedLine along ``direction``; None with fewer than ``min_stations`` centres."""
     if len(centres) < 3:
         return None
-    corrected = centres.copy()
-    has_clean = int(clean.sum()) >= config.min_clean_stations
-    if has_clean and not clean.all():
-        for _ in range(2):
-            fitted = _robust_plane(geometry, corrected)
-            if fitted is None:
-                return None
-            plane, _ = fitted
-            offset = (corrected - geometry.on_plane(corrected, plane)) @ normal
-            shift = float(np.median(offset[~clean]) - np.median(offset[clean]))
-            corrected[~clean] -= shift * normal
-    fitted = _robust_plane(geometry, corrected)
-    if fitted is None:
+    fitted = _robust_plane(geometry, centres)
+    if fitted is None or int(fitted[1].sum()) < config.min_stations:
         return None
     plane, keep = fitted
-    # mostly beside an edge: the edge need not run parallel to the line, so the offset taken
-    # out is only approximate and the line may still be off by a pixel or so
-    return plane, corrected[keep], stations[keep], clean[keep], bool(clean.mean() < 0.5)
+    return FittedLine(
+        direction,
+        np.array([-direction[1], direction[0]]),
+        centres[keep],
+        stations[keep],
+        clean[keep],
+        plane,
+        along_edge=bool(clean.mean() < 0.5),
+        stepped=stepped[keep],
+        along_step=bool(stepped.mean() >= 0.5),
+    )
 
 
 def _robust_plane(
@@ -261,7 +331,7 @@ def offset_variance(residual_px: np.ndarray, stations: np.ndarray, *, config: Li
 
 def fit_crossing(
     profiles: tuple[np.ndarray, np.ndarray],
-    surface: np.ndarray | None,
+    surface: Surface | None,
     center: np.ndarray,
     directions: list[np.ndarray],
     geometry: RayGeometry,
@@ -274,13 +344,13 @@ def fit_crossing(
     for _ in range(config.iterations):
         lines = []
         for profile, direction in zip(profiles, directions, strict=True):
-            normal = np.array([-direction[1], direction[0]])
-            centres, stations, clean = line_centres(profile, surface, center, direction, config)
-            fitted = fit_line(geometry, centres, stations, clean, normal, config=config)
-            if fitted is None or len(fitted[1]) < config.min_stations:
+            centres, stations, clean, stepped = line_centres(
+                profile, surface, center, direction, config
+            )
+            fitted = fit_line(geometry, direction, centres, stations, clean, stepped, config=config)
+            if fitted is None:
                 return f"too short or faint to fit ({len(centres)} centres)"
-            plane, centres, stations, clean, along_edge = fitted
-            lines.append(FittedLine(direction, normal, centres, stations, clean, plane, along_edge))
+            lines.append(fitted)
         ray = np.cross(lines[0].plane, lines[1].plane)
         if np.linalg.norm(ray) < 1e-12:
             return "parallel"
@@ -305,7 +375,7 @@ def fit_crossing(
     for line, direction in zip(lines, directions, strict=True):
         residual = np.hypot(*(geometry.on_plane(line.centres, line.plane) - line.centres).T)
         variance = offset_variance(residual, (line.centres - center) @ direction, config=config)
-        variances.append(variance + (config.edge_sigma_px**2 if line.along_edge else 0.0))
+        variances.append(variance + (config.edge_sigma_px**2 if line.along_step else 0.0))
         residuals.append(residual)
     normals = np.array([[-d[1], d[0]] for d in directions])
     inverse = np.linalg.inv(normals)
