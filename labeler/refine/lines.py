@@ -78,26 +78,50 @@ def edge_free_centre(green: np.ndarray, red: np.ndarray, offsets: np.ndarray) ->
 
     Beside the step, the light a top-hat measures mixes the line with the white square (and
     the demosaicing's colour fringes along the step), which pulled centres 1-6 px.  Here the
-    surface's green is predicted from red, the channel the laser hardly lights: the step
-    scaled from red's levels to green's at the two ends of the cross-section; what green has
-    above that is the laser's light, and its centroid over the contiguous lobe above a
-    quarter of its peak is the centre.  Measured on the simulator's ``paper`` frames (seed 3,
-    298 cross-sections within 4 px of a step): 0.59 px mean |error| per cross-section, 0.2-0.5
-    px per line, against 1-6 px before."""
+    surface's green is predicted from red, the channel the laser hardly lights on blue: the
+    step scaled from red's levels to green's at the two ends of the cross-section; what green
+    has above that is the laser's light, and its centroid over the contiguous lobe above a
+    quarter of its peak is the centre.  Where that lobe is saturated green on the white side
+    (the line lies on white, beside the step), green's flat top says little and the laser's
+    red is used instead: what red has above the white square's level, if its lobe stays clear
+    of the step.  Measured on the simulator's ``paper`` frames (seed 3, 307 cross-sections
+    within 4 px of a step): 0.54 px mean |error| per cross-section, 0.35 px RMS per line."""
     ends = max(len(offsets) // 12, 2)
     red_left, red_right = float(np.median(red[:ends])), float(np.median(red[-ends:]))
     green_left, green_right = float(np.median(green[:ends])), float(np.median(green[-ends:]))
     if abs(red_right - red_left) < 1e-6:
         return None
     step = np.clip((red - red_left) / (red_right - red_left), 0.0, 1.0)
-    added = green - (green_left + (green_right - green_left) * step)
+    centre = _lobe_centroid(green - (green_left + (green_right - green_left) * step), offsets)
+    if centre is None:
+        return None
+    white_right = red_right > red_left
+    at = int(np.argmin(np.abs(offsets - centre)))
+    if green[at] >= SATURATED and step[at] > 0.5:  # saturated, on the white side
+        white = red_right if white_right else red_left
+        excess = red - white
+        on_red = _lobe_centroid(excess, offsets)
+        step_at = float(offsets[int(np.argmin(np.abs(step - 0.5)))])
+        if on_red is not None and abs(on_red - step_at) > RED_CLEAR_PX:
+            return on_red
+    return centre
+
+
+SATURATED = 248.0  # green (smoothed) at or above this is the sensor's ceiling, not the light
+RED_CLEAR_PX = 4.0  # the laser's red lobe must be this far from the step to be its own
+
+
+def _lobe_centroid(added: np.ndarray, offsets: np.ndarray) -> float | None:
+    """Centroid (offsets' units) of the contiguous lobe of ``added`` above a quarter of its
+    peak, around the peak; None if there is no positive peak or the lobe runs off an end."""
     peak_at = int(np.argmax(added))
     if added[peak_at] <= 0:
         return None
-    lobe = peak_lobe(added, peak_at, 0.25 * float(added[peak_at]))
+    level = 0.25 * float(added[peak_at])
+    lobe = peak_lobe(added, peak_at, level)
     if lobe is None:
         return None
-    weights = added[lobe] - 0.25 * float(added[peak_at])
+    weights = added[lobe] - level
     return float(weights @ offsets[lobe] / np.sum(weights))
 
 
