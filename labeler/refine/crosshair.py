@@ -45,6 +45,9 @@ class CrosshairConfig:
     search_px: float = 8.0  # the lines must cross within this distance of the click
     ridge_px: int = 15  # top-hat size: wider than the laser line
     min_angle_deg: float = 30.0  # between the two lines
+    # a refinement no surer than a careful click (one sigma, px) is no help: refused, so a
+    # crossing that locked onto print or a wrong feature does not replace the click
+    max_sigma_px: float = 1.5
     lines: LineFit = field(default_factory=LineFit)
 
 
@@ -281,6 +284,15 @@ def refine_crosshair(
             click,
             f"the two laser lines near the click are only {crossing.angle_deg:.0f} deg apart",
         )
+    sigma_px = float(np.sqrt(max(np.trace(covariance), 0.0) / 2.0))
+    if sigma_px > config.max_sigma_px:
+        return refused(
+            "crosshair",
+            click,
+            f"the laser lines here are too unsure to refine (+-{sigma_px:.1f} px: their arms "
+            "disagree, print or a wrong feature?): zoom in and place P5 by eye (K keeps your click)",
+            arm_gaps_px=[round(g, 3) for g in crossing.arm_gaps_px],
+        )
     return Refinement(
         "crosshair",
         click,
@@ -292,6 +304,7 @@ def refine_crosshair(
             "along_edge": [line.along_edge for line in crossing.lines],
             "along_step": [line.along_step for line in crossing.lines],
             "angle_deg": round(crossing.angle_deg, 2),
+            "arm_gaps_px": [round(g, 3) for g in crossing.arm_gaps_px],
             "camera": camera is not None,
             "perpendicular_prior": rescued is not None,
         },

@@ -40,7 +40,8 @@ class LineFit:
     min_stations: int = 8  # centres per line
     min_clean_stations: int = 5  # centres away from blue/white edges that are enough
     edge_contrast: float = 40.0  # surface brightness step beside a line that marks an edge
-    edge_sigma_px: float = 1.0  # the one-sigma error of a line that runs along an edge
+    edge_sigma_px: float = 0.5  # the one-sigma error of a line that runs along a blue/white step
+    arm_gap_px: float = 1.0  # two arms of one line may miss each other by this much (see arm_gap)
     iterations: int = 3
     # Residuals along a line are not independent (blur, JPEG blocks, a line running along a
     # blue/white edge bends the centres over tens of pixels): the offset's variance counts one
@@ -146,13 +147,15 @@ class FittedLine:
 @dataclass(frozen=True)
 class Crossing:
     """Where two fitted lines cross: ``center`` (patch px), its covariance (2, 2) px^2, the RMS of
-    the centres' distances from their lines (px), the lines, and the angle between them (deg)."""
+    the centres' distances from their lines (px), the lines, the angle between them (deg), and
+    how far each line's two arms, fitted apart, miss each other at the crossing (px)."""
 
     center: np.ndarray
     covariance_px2: np.ndarray
     residual_px: float
     lines: tuple[FittedLine, FittedLine]
     angle_deg: float
+    arm_gaps_px: tuple[float, float] = (0.0, 0.0)  # per line, see ``arm_gap``
 
 
 def line_centres(
@@ -396,13 +399,42 @@ def fit_crossing(
     angle = float(np.degrees(np.arccos(min(1.0, abs(float(directions[0] @ directions[1]))))))
     variances: list[float] = []
     residuals: list[np.ndarray] = []
+    gaps: list[float] = []
     for line, direction in zip(lines, directions, strict=True):
         residual = np.hypot(*(geometry.on_plane(line.centres, line.plane) - line.centres).T)
         variance = offset_variance(residual, (line.centres - center) @ direction, config=config)
-        variances.append(variance + (config.edge_sigma_px**2 if line.along_step else 0.0))
+        gap = arm_gap(geometry, line, center, direction)
+        # two arms that disagree by more than their noise (up to ``arm_gap_px`` on the
+        # simulator's correct lines): the line's offset is no surer than half the excess
+        excess = max(gap - config.arm_gap_px, 0.0)
+        variances.append(
+            variance + (config.edge_sigma_px**2 if line.along_step else 0.0) + (excess / 2.0) ** 2
+        )
         residuals.append(residual)
+        gaps.append(gap)
     normals = np.array([[-d[1], d[0]] for d in directions])
     inverse = np.linalg.inv(normals)
     covariance = inverse @ np.diag(variances) @ inverse.T
     rms = float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)))
-    return Crossing(center, covariance, rms, (lines[0], lines[1]), angle)
+    return Crossing(center, covariance, rms, (lines[0], lines[1]), angle, (gaps[0], gaps[1]))
+
+
+def arm_gap(
+    geometry: RayGeometry, line: FittedLine, center: np.ndarray, direction: np.ndarray
+) -> float:
+    """How far apart (px, along the line's normal) the line's two arms, each fitted on its own,
+    pass the crossing ``center``: a line that is one straight laser line has a gap of its
+    centres' noise (0.1-0.3 px); one whose arms locked onto different features (a grid line
+    on one side, the laser on the other; print) has a gap of pixels.  0 when an arm has fewer
+    than 4 centres (nothing to compare)."""
+    side = (line.centres - center) @ direction
+    normal = np.array([-direction[1], direction[0]])
+    offsets = []
+    for arm in (side < 0, side > 0):
+        if int(arm.sum()) < 4:
+            return 0.0
+        fitted = _robust_plane(geometry, line.centres[arm])
+        if fitted is None:
+            return 0.0
+        offsets.append(float((geometry.on_plane(center[None], fitted[0])[0] - center) @ normal))
+    return abs(offsets[0] - offsets[1])
