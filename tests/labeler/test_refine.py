@@ -179,6 +179,52 @@ def test_the_expected_error_of_a_refined_label_is_of_the_size_of_its_error():
     assert sigma[0] < one_px[0] / 3 and sigma[2] < one_px[2] / 3
 
 
+@cache
+def _drive_frames(seed: int, frames: tuple[int, ...]) -> tuple[Simulator, tuple]:
+    """Frames of the labelling benchmark's drive (``paper`` without mount vibration, 200 frames)."""
+    cfg = with_overrides(
+        preset("paper"), vibration_pitch_deg=0.0, vibration_roll_deg=0.0, vibration_height_m=0.0
+    )
+    sim = Simulator(cfg, seed=seed, frames=200)
+    return sim, tuple((k, sim.render(k)) for k in frames)
+
+
+@pytest.mark.parametrize("k", [5, 10, 185])
+def test_a_laser_line_running_along_a_square_edge_is_refined_not_refused(k):
+    # seed 3 drives along the grid: in these frames one laser line runs within a few px of a
+    # blue/white edge (frame 5: on the blue side, 10: on white, 185: on blue, a corner ahead),
+    # which pulled the light's centroid 1-6 px and was refused before; measured: 0.08, 0.25,
+    # 0.07 px from the truth
+    sim, frames = _drive_frames(3, (5, 10, 185))
+    image = dict(frames)[k]
+    truth_px = true_clicks(sim.render_truth(k), floor=sim.floor).crosshair_px
+    result = refine_crosshair(image, truth_px + [1.5, -1.0], rig=sim.rig)
+    assert result.ok, result.reason
+    assert any(result.details["along_step"])
+    error = float(np.hypot(*(result.refined_px - truth_px)))
+    assert error < 0.4
+    assert error < 3.0 * result.sigma_px  # the expected error covers it
+
+
+def test_a_crosshair_on_a_qr_code_is_refused_rather_than_refined_onto_the_print():
+    # seed 21 frame 105: the crosshair lies on a QR code; one of these clicks used to be
+    # "refined" 7 px off the truth.  Every click is now refused or lands within 1.5 px,
+    # with an expected error that covers the error.
+    sim, frames = _drive_frames(21, (105,))
+    image = frames[0][1]
+    exact = true_clicks(sim.render_truth(105), floor=sim.floor)
+    reasons = []
+    for r in range(3):
+        click = noisy_clicks(exact, sigma_px=1.5, seed=21 * 100_000 + 105 * 100 + r).crosshair_px
+        result = refine_crosshair(image, click, rig=sim.rig)
+        if not result.ok:
+            reasons.append(result.reason)
+            continue
+        error = float(np.hypot(*(result.refined_px - exact.crosshair_px)))
+        assert error < 1.5 and error < 3.0 * result.sigma_px, (r, error, result.sigma_px)
+    assert reasons, "the print should make at least one click unrefinable"
+
+
 def test_the_labeler_never_imports_the_localizer():
     offenders = []
     for path in sorted((PROJECT_ROOT / "labeler").rglob("*.py")):
