@@ -99,6 +99,37 @@ def test_a_click_near_the_crosshair_lands_on_the_crossing_of_the_laser_lines(cen
     assert 0 < result.sigma_px < 0.2
 
 
+def laser_cross_beside_a_step(center: tuple[float, float], *, step_px: float, size: int = 160):
+    """Like ``laser_cross``, with the floor white left of x = center[0] + step_px and blue right
+    of it: the vertical line runs along a blue/white edge.  The laser adds more on white (the
+    simulator's colours) and saturates there, as on the simulator's frames."""
+    ys, xs = np.mgrid[0:size, 0:size].astype(np.float64)
+    u, v = xs - center[0], ys - center[1]
+    light = np.exp(-(u**2) / (2 * 1.5**2)) + np.exp(-(v**2) / (2 * 1.5**2))
+    white = (xs < center[0] + step_px)[..., None]
+    surface = np.where(white, np.array(WHITE, float), np.array(BLUE, float))
+    added = np.where(white, np.array([45.0, 170.0, 25.0]), np.array([40.0, 140.0, 20.0]))
+    image = cv2.GaussianBlur(surface + np.minimum(light, 1.2)[..., None] * added, (0, 0), 0.7)
+    image += np.random.default_rng(2).normal(0.0, 2.0, image.shape)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(
+    ("step_px", "within_px"),
+    # measured: 0.003, 0.04, 0.73, 0.001 px; with the step just beside the line's core
+    # (0-1.5 px, on its blue side) the light that is left is lopsided and 0.7-0.84 px remain
+    [(-3.0, 0.05), (-1.5, 0.1), (1.5, 1.0), (3.0, 0.05)],
+)
+def test_a_laser_line_along_a_blue_white_step_is_refined_with_an_honest_sigma(step_px, within_px):
+    center = (80.3, 79.6)
+    result = refine_crosshair(laser_cross_beside_a_step(center, step_px=step_px), (82.3, 81.1))
+    assert result.ok, result.reason
+    assert any(result.details["along_step"])
+    error = result.refined_px - center
+    assert np.hypot(*error) < within_px
+    assert abs(error[0]) < 3.0 * np.sqrt(result.covariance_px2[0, 0])
+
+
 def test_no_crosshair_without_two_laser_lines():
     blue = np.full((160, 160, 3), BLUE, np.uint8)
     refused = refine_crosshair(blue, (80.0, 80.0))
