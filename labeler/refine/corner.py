@@ -46,6 +46,11 @@ class CornerConfig:
     edge_lines: bool = True  # refine the saddle further as the crossing of the two grid lines
     edge_sigma_px: float = 1.0  # smoothing before the edges' derivatives
     edge_agree_px: float = 1.5  # the grid lines' crossing must lie this close to the saddle
+    # the saddle and the grid lines' crossing are two estimates of one corner: the crossing is
+    # taken no surer than this share of their distance (isotropic), which brings RMS(error /
+    # sigma) of the simulator's corners from 1.8-2.2 to 0.9-1.1 (seeds 21 and 3, 120 corners
+    # each); without it a crossing 0.5 px off carried a 0.03 px sigma
+    disagreement_share: float = 0.35
     lines: LineFit = field(
         default_factory=lambda: LineFit(
             reach_px=24.0,
@@ -324,11 +329,12 @@ def refine_corner(
             fit.rms_px,
             details={**details, "method": "saddle"},
         )
+    disagreement = config.disagreement_share * float(np.hypot(*(crossing.center - q)))
     return Refinement(
         "corner",
         click,
         patch.to_frame(crossing.center),
-        crossing.covariance_px2,
+        crossing.covariance_px2 + disagreement**2 * np.eye(2),
         crossing.residual_px,
         details={
             **details,
