@@ -241,8 +241,8 @@ def test_a_crosshair_on_a_qr_code_is_refused_rather_than_refined_onto_the_print(
     # seed 21 frame 105: the crosshair lies on a QR code; one of these clicks used to be
     # "refined" 7 px off the truth.  Every click is now refused or lands within 1.5 px,
     # with an expected error that covers the error.
-    sim, frames = _drive_frames(21, (105,))
-    image = frames[0][1]
+    sim, frames = _drive_frames(21, (5, 105))
+    image = dict(frames)[105]
     exact = true_clicks(sim.render_truth(105), floor=sim.floor)
     reasons = []
     for r in range(3):
@@ -254,6 +254,19 @@ def test_a_crosshair_on_a_qr_code_is_refused_rather_than_refined_onto_the_print(
         error = float(np.hypot(*(result.refined_px - exact.crosshair_px)))
         assert error < 1.5 and error < 3.0 * result.sigma_px, (r, error, result.sigma_px)
     assert reasons, "the print should make at least one click unrefinable"
+
+
+def test_a_corner_whose_grid_lines_cross_off_the_saddle_is_not_taken_as_sure():
+    # seed 21 frame 5, P1: the grid lines' crossing lands 0.5 px from the truth, the saddle
+    # 0.1 px; the crossing's own residuals said 0.03 px.  The expected error now covers it.
+    sim, frames = _drive_frames(21, (5, 105))
+    exact = true_clicks(sim.render_truth(5), floor=sim.floor)
+    result = refine_corner(
+        dict(frames)[5], exact.corners_px[0] + [0.8, -0.6], camera=sim.rig.camera
+    )
+    assert result.ok, result.reason
+    error = float(np.hypot(*(result.refined_px - exact.corners_px[0])))
+    assert error < 3.0 * result.sigma_px, (error, result.sigma_px)
 
 
 def test_the_labeler_never_imports_the_localizer():
