@@ -94,6 +94,8 @@ class SimResult:
     sigma: list[tuple[float, float, float]] = field(default_factory=list)
     all_refined: list[bool] = field(default_factory=list)
     unrefined: dict[str, int] = field(default_factory=lambda: {n: 0 for n in NAMES})
+    # per point: distance (px) of each refined click from the exact one
+    point_px: dict[str, list[float]] = field(default_factory=lambda: {n: [] for n in NAMES})
     refine_ms: dict[str, list[float]] = field(
         default_factory=lambda: {"crosshair": [], "corner": []}
     )
@@ -121,6 +123,7 @@ def bench_preset(name: str, *, frames: int, repeats: int, sigma: float, seed: in
         for r in range(repeats):
             clicks = noisy_clicks(exact, sigma_px=sigma, seed=seed * 100_000 + k * 100 + r)
             points = np.vstack([clicks.crosshair_px[None], clicks.corners_px])
+            exact_points = np.vstack([exact.crosshair_px[None], exact.corners_px])
             used, covariances = points.copy(), []
             refused = False
             for i, name_ in enumerate(NAMES):
@@ -130,6 +133,7 @@ def bench_preset(name: str, *, frames: int, repeats: int, sigma: float, seed: in
                 if refined.ok:
                     used[i] = refined.refined_px
                     covariances.append(refined.covariance_px2)
+                    result.point_px[name_].append(float(np.hypot(*(used[i] - exact_points[i]))))
                 else:
                     result.unrefined[name_] += 1
                     refused = True
@@ -189,6 +193,18 @@ def sim_table(results: list[SimResult], sigma: float) -> str:
             f"| {np.sqrt(np.mean(z[:, 0] ** 2)):.2f}, {np.sqrt(np.mean(z[:, 1] ** 2)):.2f}, {np.sqrt(np.mean(z[:, 2] ** 2)):.2f} "
             f"| {np.median(res.refine_ms['crosshair']):.0f}, {np.median(res.refine_ms['corner']):.0f} |"
         )
+    lines += [
+        "",
+        "| preset | point | refined (of labels) | refined point vs exact click, px: mean / 99th / max |",
+        "|---|---|---|---|",
+    ]
+    for res in results:
+        for name in NAMES:
+            px = np.asarray(res.point_px[name])
+            if len(px):
+                lines.append(
+                    f"| {res.preset} | {name} | {len(px)} of {res.labels} | {px.mean():.3f} / {np.percentile(px, 99):.3f} / {px.max():.3f} |"
+                )
     return "\n".join(lines)
 
 
