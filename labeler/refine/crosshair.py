@@ -52,10 +52,10 @@ class CrosshairConfig:
 
 
 def laser_light(patch: np.ndarray, *, ridge_px: int) -> tuple[np.ndarray, Surface]:
-    """(h, w) float32 >= 0: the laser light of each pixel of a BGR patch, and its smoothed red
-    and green channels (red: the surface's brightness, which the green laser hardly changes: it
-    tells where a line runs along a blue/white edge, and lets ``edge_free_centre`` take the
-    step out of green).
+    """(h, w) float32 >= 0: the laser light of each pixel of a BGR patch, and its smoothed
+    channels (``Surface``: red, which the green laser hardly changes, tells where a line runs
+    along a blue/white edge and lets ``edge_free_centre`` take the step out of green; blue
+    tells a blue square from black print).
 
     The light a ridge adds over its surroundings (white top-hat of each channel, summed), kept
     where the ridge is the laser's: green rather than grey ((dG - dR) / dG from 0.2 to 0.5:

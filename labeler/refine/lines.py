@@ -184,9 +184,14 @@ def line_centres(
         + offsets[None, :, None] * normal[None, None, :]
     )
     profiles = sample(light, grid).astype(np.float64)  # (stations, offsets)
-    beside = None if surface is None else sample(surface.red, grid).astype(np.float64)
-    green = None if surface is None else sample(surface.green, grid).astype(np.float64)
-    blue = None if surface is None else sample(surface.blue, grid).astype(np.float64)
+    # (3, stations, offsets): blue, green, red on the same cross-sections
+    channels = (
+        None
+        if surface is None
+        else np.stack([sample(c, grid) for c in (surface.blue, surface.green, surface.red)]).astype(
+            np.float64
+        )
+    )
     peak_at = np.argmax(np.nan_to_num(profiles, nan=-1.0), axis=1)
     peak = profiles[np.arange(len(stations)), peak_at]
     # no line here (faded arm, occlusion), or it runs off the cross-section
@@ -207,22 +212,19 @@ def line_centres(
         offset = float(weights @ offsets / np.sum(weights))
         left, right = max(lobe.start - 8, 0), min(lobe.stop + 7, len(offsets) - 1)
         is_clean = (
-            beside is None
-            or abs(beside[index, left] - beside[index, right]) <= config.edge_contrast
+            channels is None
+            or abs(channels[2, index, left] - channels[2, index, right]) <= config.edge_contrast
         )
-        is_step = (
-            not is_clean
-            and green is not None
-            and blue is not None
-            and beside is not None
-            and is_blue_white_step(blue[index], beside[index])
-        )
-        if is_step:
-            assert green is not None and beside is not None  # for the type checker
-            measured = edge_free_centre(green[index], beside[index], offsets)
+        is_step = False
+        if (
+            channels is not None
+            and not is_clean
+            and is_blue_white_step(channels[0, index], channels[2, index])
+        ):
+            measured = edge_free_centre(channels[1, index], channels[2, index], offsets)
             if measured is None:
                 continue
-            offset = measured
+            offset, is_step = measured, True
         centres.append(center + stations[index] * direction + offset * normal)
         kept.append(stations[index])
         clean.append(is_clean or is_step)
