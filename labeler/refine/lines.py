@@ -14,8 +14,10 @@ blue/white edge and to measure them without the edge's pull (see ``line_centres`
 
 How sure: each line's offset at the crossing is a least-squares intercept, its variance the
 centres' residual variance (px) times ``[(S^T S)^-1]_00`` for the stations ``S = [1, s]``,
-counting one independent centre per ``correlation_px`` of line; the two offsets along the
-lines' normals give the point's covariance.
+counting one independent centre per ``correlation_px`` of line, plus ``edge_sigma_px`` for
+a line along a blue/white step and half of what its two arms miss each other by beyond
+``arm_gap_px`` (``arm_gap``); the two offsets along the lines' normals give the point's
+covariance.
 """
 
 from __future__ import annotations
