@@ -99,6 +99,37 @@ def test_a_click_near_the_crosshair_lands_on_the_crossing_of_the_laser_lines(cen
     assert 0 < result.sigma_px < 0.2
 
 
+def laser_cross_beside_a_step(center: tuple[float, float], *, step_px: float, size: int = 160):
+    """Like ``laser_cross``, with the floor white left of x = center[0] + step_px and blue right
+    of it: the vertical line runs along a blue/white edge.  The laser adds more on white (the
+    simulator's colours) and saturates there, as on the simulator's frames."""
+    ys, xs = np.mgrid[0:size, 0:size].astype(np.float64)
+    u, v = xs - center[0], ys - center[1]
+    light = np.exp(-(u**2) / (2 * 1.5**2)) + np.exp(-(v**2) / (2 * 1.5**2))
+    white = (xs < center[0] + step_px)[..., None]
+    surface = np.where(white, np.array(WHITE, float), np.array(BLUE, float))
+    added = np.where(white, np.array([45.0, 170.0, 25.0]), np.array([40.0, 140.0, 20.0]))
+    image = cv2.GaussianBlur(surface + np.minimum(light, 1.2)[..., None] * added, (0, 0), 0.7)
+    image += np.random.default_rng(2).normal(0.0, 2.0, image.shape)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(
+    ("step_px", "within_px"),
+    # measured: 0.003, 0.04, 0.73, 0.001 px; with the step just beside the line's core
+    # (0-1.5 px, on its blue side) the light that is left is lopsided and 0.7-0.84 px remain
+    [(-3.0, 0.05), (-1.5, 0.1), (1.5, 1.0), (3.0, 0.05)],
+)
+def test_a_laser_line_along_a_blue_white_step_is_refined_with_an_honest_sigma(step_px, within_px):
+    center = (80.3, 79.6)
+    result = refine_crosshair(laser_cross_beside_a_step(center, step_px=step_px), (82.3, 81.1))
+    assert result.ok, result.reason
+    assert any(result.details["along_step"])
+    error = result.refined_px - center
+    assert np.hypot(*error) < within_px
+    assert abs(error[0]) < 3.0 * np.sqrt(result.covariance_px2[0, 0])
+
+
 def test_no_crosshair_without_two_laser_lines():
     blue = np.full((160, 160, 3), BLUE, np.uint8)
     refused = refine_crosshair(blue, (80.0, 80.0))
@@ -177,6 +208,65 @@ def test_the_expected_error_of_a_refined_label_is_of_the_size_of_its_error():
     one_px = propagate_uncertainty(J, [np.eye(2)] * 4)
     assert 0.005 < sigma[0] < 0.3 and 0.005 < sigma[1] < 0.3 and 0.0005 < sigma[2] < 0.1
     assert sigma[0] < one_px[0] / 3 and sigma[2] < one_px[2] / 3
+
+
+@cache
+def _drive_frames(seed: int, frames: tuple[int, ...]) -> tuple[Simulator, tuple]:
+    """Frames of the labelling benchmark's drive (``paper`` without mount vibration, 200 frames)."""
+    cfg = with_overrides(
+        preset("paper"), vibration_pitch_deg=0.0, vibration_roll_deg=0.0, vibration_height_m=0.0
+    )
+    sim = Simulator(cfg, seed=seed, frames=200)
+    return sim, tuple((k, sim.render(k)) for k in frames)
+
+
+@pytest.mark.parametrize("k", [5, 10, 185])
+def test_a_laser_line_running_along_a_square_edge_is_refined_not_refused(k):
+    # seed 3 drives along the grid: in these frames one laser line runs within a few px of a
+    # blue/white edge (frame 5: on the blue side, 10: on white, 185: on blue, a corner ahead),
+    # which pulled the light's centroid 1-6 px and was refused before; measured: 0.08, 0.25,
+    # 0.07 px from the truth
+    sim, frames = _drive_frames(3, (5, 10, 185))
+    image = dict(frames)[k]
+    truth_px = true_clicks(sim.render_truth(k), floor=sim.floor).crosshair_px
+    result = refine_crosshair(image, truth_px + [1.5, -1.0], rig=sim.rig)
+    assert result.ok, result.reason
+    assert any(result.details["along_step"])
+    error = float(np.hypot(*(result.refined_px - truth_px)))
+    assert error < 0.4
+    assert error < 3.0 * result.sigma_px  # the expected error covers it
+
+
+def test_a_crosshair_on_a_qr_code_is_refused_rather_than_refined_onto_the_print():
+    # seed 21 frame 105: the crosshair lies on a QR code; one of these clicks used to be
+    # "refined" 7 px off the truth.  Every click is now refused or lands within 1.5 px,
+    # with an expected error that covers the error.
+    sim, frames = _drive_frames(21, (5, 105))
+    image = dict(frames)[105]
+    exact = true_clicks(sim.render_truth(105), floor=sim.floor)
+    reasons = []
+    for r in range(3):
+        click = noisy_clicks(exact, sigma_px=1.5, seed=21 * 100_000 + 105 * 100 + r).crosshair_px
+        result = refine_crosshair(image, click, rig=sim.rig)
+        if not result.ok:
+            reasons.append(result.reason)
+            continue
+        error = float(np.hypot(*(result.refined_px - exact.crosshair_px)))
+        assert error < 1.5 and error < 3.0 * result.sigma_px, (r, error, result.sigma_px)
+    assert reasons, "the print should make at least one click unrefinable"
+
+
+def test_a_corner_whose_grid_lines_cross_off_the_saddle_is_not_taken_as_sure():
+    # seed 21 frame 5, P1: the grid lines' crossing lands 0.5 px from the truth, the saddle
+    # 0.1 px; the crossing's own residuals said 0.03 px.  The expected error now covers it.
+    sim, frames = _drive_frames(21, (5, 105))
+    exact = true_clicks(sim.render_truth(5), floor=sim.floor)
+    result = refine_corner(
+        dict(frames)[5], exact.corners_px[0] + [0.8, -0.6], camera=sim.rig.camera
+    )
+    assert result.ok, result.reason
+    error = float(np.hypot(*(result.refined_px - exact.corners_px[0])))
+    assert error < 3.0 * result.sigma_px, (error, result.sigma_px)
 
 
 def test_the_labeler_never_imports_the_localizer():
