@@ -33,6 +33,7 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -162,9 +163,13 @@ class ServerProcess:
             process.kill()
             process.wait(5)
 
-    def cpu_s(self) -> float | None:
-        """CPU seconds (user + system) of the server and its direct child processes (a localizer
-        process per run, once runs have them); None where /proc is not there."""
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid if self._process is not None else None
+
+    def cpu_s(self) -> ProcessCpu | None:
+        """CPU seconds (user + system) of the server process and of its descendants (the fork
+        server and the runs' localizer processes); None where /proc is not there."""
         if self._process is None:
             return None
         return process_tree_cpu_s(self._process.pid)
@@ -182,19 +187,39 @@ def _stat_fields(pid: str) -> list[str] | None:
     return text[text.rindex(")") + 2 :].split()  # the fields after "pid (comm)"
 
 
-def process_tree_cpu_s(pid: int) -> float | None:
-    """utime + stime of ``pid`` and of its direct children (Linux /proc), in seconds."""
+@dataclass(frozen=True)
+class ProcessCpu:
+    """CPU seconds (user + system) of one process and, separately, of its living descendants."""
+
+    server_s: float
+    descendants_s: float
+
+    def __sub__(self, other: ProcessCpu) -> ProcessCpu:
+        return ProcessCpu(self.server_s - other.server_s, self.descendants_s - other.descendants_s)
+
+
+def process_tree_cpu_s(pid: int) -> ProcessCpu | None:
+    """utime + stime of ``pid``, and of all its living descendants (Linux /proc), in seconds.
+    A localizer process is a grandchild (the fork server's child), so all descendants count;
+    take the second sample before the runs stop, while their processes still live."""
     ticks = os.sysconf("SC_CLK_TCK")
     own = _stat_fields(str(pid))
     if own is None:
         return None
-    total = int(own[11]) + int(own[12])  # utime, stime (fields 14, 15 of proc(5))
+    parents: dict[str, str] = {}
+    cpu: dict[str, int] = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and entry.name != str(pid):
             fields = _stat_fields(entry.name)
-            if fields is not None and fields[1] == str(pid):  # ppid
-                total += int(fields[11]) + int(fields[12])
-    return total / ticks
+            if fields is not None:
+                parents[entry.name] = fields[1]  # ppid
+                cpu[entry.name] = int(fields[11]) + int(fields[12])  # utime, stime (proc(5))
+    tree, frontier = set(), {str(pid)}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - tree
+        tree |= frontier
+    descendants = sum(cpu[child] for child in tree)
+    return ProcessCpu((int(own[11]) + int(own[12])) / ticks, descendants / ticks)
 
 
 def api(client: httpx.Client, method: str, path: str, **kwargs) -> dict:
@@ -350,7 +375,8 @@ class StepResult:
     request_p50_ms: float | None  # the push request alone (to its 202)
     request_p99_ms: float | None
     localized: int  # frames the runs localized (the server's ``frames``)
-    server_cpu_s: float | None  # server CPU (all threads, children too) over the step
+    server_cpu_s: float | None  # the server process's CPU (all its threads) over the step
+    localizer_cpu_s: float | None  # its descendants' (the runs' localizer processes) likewise
     server_p50_ms: list[float | None]  # per run, the server's arrival -> broadcast
     server_p99_ms: list[float | None]
     late_ms_max: float
@@ -399,6 +425,7 @@ def run_step(
         cpu_before = server.cpu_s()
         for process in processes:
             process.start()
+        profiler = _profile(server, args, robots=robots, fps=fps, start_at=start_at)
         deadline = start_at + args.seconds + args.grace_s + 60
         collected: list[dict] = []
         load_during = load_before
@@ -418,7 +445,10 @@ def run_step(
                             f"{robots} robot(s): a robot process died without a result"
                         )
             stats = [client.get(f"/api/runs/{run_id}/stats").json() for run_id in run_ids]
+            cpu_after = server.cpu_s()  # before the stop ends the runs' localizer processes
         finally:
+            if profiler is not None:
+                profiler.wait(args.seconds + 30)
             for process in processes:
                 process.join(5)
                 if process.is_alive():
@@ -426,11 +456,10 @@ def run_step(
             for run_id in run_ids:
                 with suppress(httpx.HTTPError):
                     client.post(f"/api/runs/{run_id}/stop")
-        cpu_after = server.cpu_s()
         runs = [api(client, "GET", f"/api/runs/{run_id}") for run_id in run_ids]
     dropped = [run["dropped"] for run in runs]
     localized = sum(run["frames"] for run in runs)
-    cpu_s = cpu_after - cpu_before if cpu_before is not None and cpu_after is not None else None
+    cpu = cpu_after - cpu_before if cpu_before is not None and cpu_after is not None else None
     latencies = np.array([ms for r in collected for ms in r["latencies_ms"]], dtype=np.float64)
     requests = np.array([ms for r in collected for ms in r["request_ms"]], dtype=np.float64)
 
@@ -451,7 +480,8 @@ def run_step(
         unanswered_warmup=sum(r["unanswered_warmup"] for r in collected),
         server_dropped=sum(dropped),
         localized=localized,
-        server_cpu_s=cpu_s,
+        server_cpu_s=cpu.server_s if cpu is not None else None,
+        localizer_cpu_s=cpu.descendants_s if cpu is not None else None,
         p50_ms=pct(50),
         p95_ms=pct(95),
         p99_ms=pct(99),
@@ -472,10 +502,26 @@ def _ms(value: float | None) -> str:
     return "—" if value is None else f"{value:.0f}"
 
 
-def _cpu_per(step: StepResult, frames: int) -> str:
-    return _ms(
-        step.server_cpu_s * 1000 / frames if step.server_cpu_s is not None and frames else None
-    )
+def _cpu_per(cpu_s: float | None, frames: int) -> str:
+    return _ms(cpu_s * 1000 / frames if cpu_s is not None and frames else None)
+
+
+def _profile(
+    server: ServerProcess, args: argparse.Namespace, *, robots: int, fps: float, start_at: float
+) -> subprocess.Popen | None:
+    """With ``--profile DIR``: py-spy samples the server process while the robots push (after
+    their warm-up), into ``DIR/server-<robots>x<fps>.txt`` (collapsed stacks, one per line)."""
+    if args.profile is None or server.pid is None:
+        return None
+    args.profile.mkdir(parents=True, exist_ok=True)
+    out = args.profile / f"server-{robots}x{fps:g}.txt"
+    delay = max(0.0, start_at + args.warmup_s - time.monotonic())
+    duration = max(1, int(args.seconds - args.warmup_s))
+    py_spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
+    command = [py_spy, "record", "-p", str(server.pid), "-r", "200", "-d", str(duration)]
+    command += ["-f", "raw", "-o", str(out), "--nonblocking"]
+    script = f"sleep {delay:.2f}; exec {' '.join(command)}"
+    return subprocess.Popen(["sh", "-c", script], stdout=subprocess.DEVNULL)
 
 
 def _per_run(values: list[float | None]) -> str:
@@ -486,9 +532,10 @@ def markdown_table(steps: list[StepResult]) -> str:
     lines = [
         "| robots x frames/s | pushed (not sent) | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
         "| server dropped | push request p50 / p99 (ms) "
-        "| server arrival→broadcast p50 / p99 per run (ms) | server CPU per pushed / per localized frame (ms) "
+        "| server arrival→broadcast p50 / p99 per run (ms) | server process CPU per pushed frame (ms) "
+        "| localizer processes CPU per localized frame (ms) "
         "| load before → during | cores |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in steps:
         latency = " / ".join(_ms(v) for v in (s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms))
@@ -497,7 +544,7 @@ def markdown_table(steps: list[StepResult]) -> str:
             f"| {s.robots} x {s.fps:g} | {s.pushed} ({s.skipped}) | {latency} "
             f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} "
             f"| {_ms(s.request_p50_ms)} / {_ms(s.request_p99_ms)} | {server} "
-            f"| {_cpu_per(s, s.pushed)} / {_cpu_per(s, s.localized)} "
+            f"| {_cpu_per(s.server_cpu_s, s.pushed)} | {_cpu_per(s.localizer_cpu_s, s.localized)} "
             f"| {s.load_before[0]:.2f} → {s.load_during[0]:.2f} | {s.cores} |"
         )
     return "\n".join(lines)
@@ -535,6 +582,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--database-url", default=None, help="e.g. postgresql+psycopg://...")
     parser.add_argument("--cache-dir", type=Path, default=None, help="rendered frames (temp dir)")
     parser.add_argument("--json", type=Path, default=None, help="write every number here")
+    parser.add_argument(
+        "--profile", type=Path, default=None, help="py-spy the server into this folder"
+    )
     args = parser.parse_args(argv)
     try:
         steps = parse_steps(args.robots, args.fps)
