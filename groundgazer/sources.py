@@ -45,7 +45,10 @@ DEFAULT_FOLDER_FPS = 25.0 / 3.0  # the paper's camera: 8.33 frames/s
 
 @dataclass(frozen=True)
 class SourceFrame:
-    """One input frame.  ``image`` is HxWx3 uint8 BGR, or None when unreadable (``error`` says why).
+    """One input frame.  ``image`` is HxWx3 uint8 BGR, or None: unreadable (``error`` says why),
+    or, with ``encoded`` set and no ``error``, left encoded for its consumer to decode
+    (``decoded``: only what the localizer reads; pushed frames, decoded in the run's localizer
+    process).
 
     ``encoded``: the frame's original JPEG/PNG bytes when the source had them (pushed
     frames, the simulator's frame cache), so a consumer can store them without re-encoding.
@@ -66,6 +69,19 @@ class SourceFrame:
     def __post_init__(self) -> None:
         # frame / fps is 10.319999999999999 in binary: keep the microsecond every file writes
         object.__setattr__(self, "t", rounded_time(float(self.t)))
+
+    @property
+    def left_encoded(self) -> bool:
+        """The frame has only its bytes, not yet decoded (not unreadable, so far)."""
+        return self.image is None and self.encoded is not None and self.error is None
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        """(width, height): the image's, or, for a frame left encoded, what its header declares
+        (read without decoding it); None when it has neither."""
+        if self.image is not None:
+            return self.image.shape[1], self.image.shape[0]
+        return image_size(self.encoded) if self.encoded is not None else None
 
     def decoded(self, region: PixelBox | None) -> DecodedRegion | np.ndarray | None:
         """What ``Localizer.process`` takes for ``region`` (``Localizer.wanted_region()``): the
@@ -557,16 +573,32 @@ class PushSource(FrameSource):
         t: float | None = None,
         image: np.ndarray | None = None,
         arrived: float | None = None,
+        decode: bool = True,
     ) -> SourceFrame:
         """Queue one encoded frame; returns the frame as queued (image None if it did not decode).
 
-        ``image``: the already decoded ``data`` (saves decoding it again).  ``arrived``: the
-        ``time.monotonic()`` at which the frame's request came in (default: now)."""
-        if image is None:
+        ``image``: the already decoded ``data`` (saves decoding it again).  ``decode`` False:
+        only the header is read here (its size within ``max_pixels``) and the frame is queued
+        with its bytes alone, for the consumer to decode (``SourceFrame.decoded``, e.g. in the
+        run's localizer process); bytes that then do not decode are the consumer's unreadable
+        frame.  ``arrived``: the ``time.monotonic()`` at which the frame's request came in
+        (default: now)."""
+        error = None
+        if image is None and decode:
             try:
                 image = decode_image(data, max_pixels=self.max_pixels)
             except ImageTooLarge:
                 image = None
+            if image is None:
+                error = "pushed data is not a decodable image"
+        elif image is None:
+            try:
+                readable = check_image_pixels(data, max_pixels=self.max_pixels) is not None
+            except ImageTooLarge as exc:
+                readable, error = False, f"pushed data: {exc}"
+            if not readable:
+                error = error or "pushed data has no readable JPEG/PNG header"
+        encoded = data if error is None else None
         with self._lock:
             if self._closed:
                 raise SourceError("push source is closed")
@@ -576,8 +608,8 @@ class PushSource(FrameSource):
                 index,
                 t if t is not None else time.monotonic() - self._start,
                 image,
-                None if image is not None else "pushed data is not a decodable image",
-                data if image is not None else None,
+                error,
+                encoded,
                 arrived=arrived if arrived is not None else time.monotonic(),
             )
             while True:

@@ -29,7 +29,7 @@ from groundgazer.geometry import SE2
 from groundgazer.localize.result import FrameResult
 from groundgazer.poses import Pose, PoseStatus
 from groundgazer.rig import Rig
-from groundgazer.sources import FrameSource, SourceFrame
+from groundgazer.sources import FrameSource, SourceFrame, decode_image
 from server.keeper import FrameKeeper
 from server.latency import LatencyWindow
 from server.live import Broadcaster
@@ -134,9 +134,10 @@ class ActiveRun:
         self.mailbox = LatestFrame() if source.live else None
         self.anchored_at_frame: int | None = None
         self._wrong_size_reported = False
+        self._undecodable_reported = False
         self._stop = threading.Event()
         self._latest_lock = threading.Lock()
-        self._latest: tuple[np.ndarray, FrameResult] | None = None  # of the newest frame
+        self._latest: tuple[SourceFrame, FrameResult] | None = None  # the newest readable one
         self._latest_seq = 0
         self._jpeg: tuple[int, float, bytes] | None = None  # (seq, monotonic time, bytes)
         self._jpeg_lock = threading.Lock()
@@ -265,7 +266,10 @@ class ActiveRun:
             result = None
             pose = Pose(frame.index, frame.t, None, None, None, PoseStatus.LOST, anchored=False)
         latency_ms = (time.perf_counter() - started) * 1000
-        if frame.image is None or pose.status == PoseStatus.UNREADABLE:
+        readable = frame.image is not None or frame.left_encoded
+        if not readable or pose.status == PoseStatus.UNREADABLE:
+            if readable and frame.left_encoded:  # the bytes passed their header check only
+                self._undecodable(frame)
             pose = Pose(
                 frame.index, frame.t, None, None, None, PoseStatus.UNREADABLE, pose.anchored
             )
@@ -287,9 +291,9 @@ class ActiveRun:
             record = self.keeper.keep(frame, reason=reason)
             if record is not None:
                 self.recorder.add_frame_record(record)
-        if frame.image is not None and result is not None:
-            with self._latest_lock:
-                self._latest = (frame.image, result)
+        if result is not None and pose.status != PoseStatus.UNREADABLE:
+            with self._latest_lock:  # (a frame left encoded is decoded by live_jpeg if asked)
+                self._latest = (frame, result)
                 self._latest_seq += 1
         self.broadcaster.publish(PoseMessage(self.run_id, pose))
         counters.arrival_to_broadcast.add((time.monotonic() - frame.arrived) * 1000)
@@ -314,14 +318,28 @@ class ActiveRun:
         )
         self.localizer.reset()
 
+    def _undecodable(self, frame: SourceFrame) -> None:
+        """A frame left encoded (pushed) whose header was fine but whose data the localizer's
+        decode could not read: an ``unreadable`` event the first time (counted every time)."""
+        if self._undecodable_reported:
+            return
+        self._undecodable_reported = True
+        self._event(
+            "unreadable",
+            f"frame {frame.index}: its image data does not decode (the header is fine: corrupt "
+            "or cut off); such frames are stored unreadable",
+            frame.index,
+        )
+
     def _sized(self, frame: SourceFrame) -> SourceFrame:
-        """``frame``, or it as unreadable when its image is not the rig's camera size (the
-        localizer cannot use it; counted in ``unreadable``, an event the first time)."""
-        image, camera = frame.image, self.rig.camera
-        if image is None or image.shape[:2] == (camera.height, camera.width):
+        """``frame``, or it as unreadable when its image (or, left encoded, its header) is not
+        the rig's camera size (the localizer cannot use it; counted in ``unreadable``, an
+        event the first time)."""
+        size, camera = frame.size, self.rig.camera
+        if size is None or size == (camera.width, camera.height):
             return frame
         error = (
-            f"frame {frame.index} is {image.shape[1]}x{image.shape[0]} px, "
+            f"frame {frame.index} is {size[0]}x{size[1]} px, "
             f"the rig's camera {camera.width}x{camera.height}"
         )
         if not self._wrong_size_reported:
@@ -412,7 +430,10 @@ class ActiveRun:
                 return self._jpeg[2]
             if latest is None:
                 return None
-            image, result = latest
+            frame, result = latest
+            image = frame.image if frame.image is not None else decode_image(frame.encoded or b"")
+            if image is None:
+                return None
             if draw is not None:
                 try:
                     image = draw(image, result, self.rig)

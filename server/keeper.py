@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 
 from groundgazer.poses import Pose, PoseStatus
-from groundgazer.sources import SourceFrame
+from groundgazer.sources import SourceFrame, decode_image
 from server.models import FrameRecord
 
 log = logging.getLogger(__name__)
@@ -33,7 +33,7 @@ class FrameKeeper:
 
     def reason(self, frame: SourceFrame, pose: Pose, *, anchored_now: bool) -> str | None:
         previous, self._previous_status = self._previous_status, pose.status
-        if frame.image is None:
+        if pose.status == PoseStatus.UNREADABLE or (frame.image is None and frame.encoded is None):
             return None
         if frame.index == 0:
             return "first"
@@ -50,24 +50,19 @@ class FrameKeeper:
 
     def keep(self, frame: SourceFrame, *, reason: str) -> FrameRecord | None:
         """Write the frame's JPEG (the source's own bytes when it had a JPEG) and return its record."""
-        assert frame.image is not None
         relative = Path("runs") / str(self.run_id) / "frames" / f"{frame.index:06d}.jpg"
         path = self.data_dir / relative
+        size = frame.size
         data = (
             frame.encoded
             if frame.encoded is not None and frame.encoded[:3] == b"\xff\xd8\xff"
             else None
         )
         if data is None:
-            ok, buffer = cv2.imencode(
-                ".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality]
-            )
-            if not ok:
-                log.warning(
-                    "run %d: frame %d could not be encoded; not kept", self.run_id, frame.index
-                )
-                return None
-            data = buffer.tobytes()
+            data = self._encoded(frame)
+        if data is None or size is None:
+            log.warning("run %d: frame %d could not be encoded; not kept", self.run_id, frame.index)
+            return None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(data)
@@ -75,7 +70,7 @@ class FrameKeeper:
             log.warning("run %d: cannot keep frame %d: %s", self.run_id, frame.index, exc)
             return None
         self.kept += 1
-        height, width = frame.image.shape[:2]
+        width, height = size
         return FrameRecord(
             run_id=self.run_id,
             frame=frame.index,
@@ -85,3 +80,14 @@ class FrameKeeper:
             height=height,
             reason=reason,
         )
+
+    def _encoded(self, frame: SourceFrame) -> bytes | None:
+        """The frame as a JPEG of ``jpeg_quality`` (a frame left encoded in another format, a
+        pushed PNG, is decoded first); None when it cannot be."""
+        image = frame.image
+        if image is None and frame.encoded is not None:
+            image = decode_image(frame.encoded)
+        if image is None:
+            return None
+        ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        return buffer.tobytes() if ok else None

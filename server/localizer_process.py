@@ -22,8 +22,9 @@ How a frame crosses (one frame in flight at a time, the worker waits for its res
 - a decoded image (today's sources decode before the run sees the frame) is copied into one
   of a small ring of ``multiprocessing.shared_memory`` buffers of the camera's size, and only
   the buffer's number and the shape go through the pipe: one ~7 MB memcpy, no pickling;
-- a frame that has only its encoded bytes (``image`` None, ``encoded`` set) is sent as the
-  bytes and decoded in the child, where a later decode-what-is-read step belongs;
+- a frame that has only its encoded bytes (``image`` None, ``encoded`` set: every pushed
+  frame) is sent as the bytes (one pickled copy, ~350 kB) and decoded in the child, only
+  what the localizer reads (``localizer_input``), so the server's process decodes nothing;
 - an unreadable frame is sent as nothing.
 
 The ``FrameResult`` comes back pickled, without ``measurement.marker_mask`` (the marker
@@ -56,7 +57,7 @@ import numpy as np
 from groundgazer.jpeg import DecodedRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.rig import Rig
-from groundgazer.sources import SourceFrame
+from groundgazer.sources import SourceFrame, decode_image
 
 log = logging.getLogger(__name__)
 
@@ -89,10 +90,15 @@ def localizer_input(
     frame: SourceFrame, localizer: LocalizerLike
 ) -> np.ndarray | DecodedRegion | None:
     """What ``localizer.process`` takes for ``frame``: its image, or, when the source left it
-    encoded, the region the localizer asks for (``Localizer.wanted_region``; fakes ask for
-    none: the whole frame) decoded from its bytes (``SourceFrame.decoded``)."""
+    encoded, the region the localizer asks for (``Localizer.wanted_region``) decoded from its
+    bytes (``SourceFrame.decoded``); a localizer that names no region (the tests' fakes) gets
+    the whole frame as an array.  None: the bytes do not decode (an unreadable frame)."""
     wanted = getattr(localizer, "wanted_region", None)
-    return frame.decoded(wanted() if wanted is not None else None)
+    if wanted is None:
+        if frame.image is not None or frame.encoded is None:
+            return frame.image
+        return decode_image(frame.encoded)
+    return frame.decoded(wanted())
 
 
 class FrameLocalizer(Protocol):

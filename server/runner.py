@@ -443,12 +443,14 @@ class RunManager:
         arrived: float | None = None,
     ) -> SourceFrame:
         """Hand an encoded frame to a running ``push`` run; raises InputError if the run takes none.
-        ``arrived``: ``time.monotonic()`` when its request came in (the live latency's start)."""
+        ``arrived``: ``time.monotonic()`` when its request came in (the live latency's start).
+        Without ``image`` the frame stays encoded (its header read, nothing decoded): the
+        run's localizer process decodes it, so the server's process never does."""
         active = self.active(run_id)
         self.push_source(run_id)
         assert active is not None and isinstance(active.source, PushSource)
         try:
-            return active.source.push(data, t=t, image=image, arrived=arrived)
+            return active.source.push(data, t=t, image=image, arrived=arrived, decode=False)
         except SourceError as exc:
             raise InputError(f"run {run_id}: {exc}") from exc
 

@@ -10,16 +10,14 @@ frames over ``GG_MAX_UPLOAD_BYTES`` get 413, non-images 400 "not a JPEG/PNG imag
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 
-import numpy as np
 from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect, status
 from starlette.datastructures import UploadFile
 
 from groundgazer.errors import ImageTooLarge
-from groundgazer.sources import PushSource, check_image_pixels, decode_image
+from groundgazer.sources import PushSource, check_image_pixels
 from server.deps import ManagerDep, SettingsDep
 from server.errors import error_responses, refuse_websocket, ws_reason
 from server.params import FrameTime, RunId
@@ -81,11 +79,13 @@ class FrameRefused(Exception):
         self.status_code, self.detail = status_code, detail
 
 
-def decode_pushed(data: bytes, source: PushSource) -> np.ndarray:
-    """The pushed bytes decoded, after their header was read: FrameRefused unless they are a
+def check_pushed(data: bytes, source: PushSource) -> tuple[int, int]:
+    """The (width, height) the pushed bytes' header declares: FrameRefused unless they are a
     JPEG/PNG whose declared size is within the run's limit (``source.max_pixels``: a few times
     its camera's pixels, never over GG_MAX_FRAME_PIXELS), so a small file declaring a huge
-    image (a decompression bomb) is never decoded."""
+    image (a decompression bomb) is never decoded.  Only the header is read (microseconds):
+    the frame is decoded in the run's localizer process, and bytes whose header is fine but
+    whose data does not decode are stored there as an unreadable frame, with a run event."""
     if image_kind(data) is None:
         raise FrameRefused(status.HTTP_400_BAD_REQUEST, NOT_AN_IMAGE)
     try:
@@ -96,10 +96,7 @@ def decode_pushed(data: bytes, source: PushSource) -> np.ndarray:
         ) from None
     if size is None:
         raise FrameRefused(status.HTTP_400_BAD_REQUEST, f"{NOT_AN_IMAGE} (no readable header)")
-    image = decode_image(data, max_pixels=source.max_pixels)
-    if image is None:
-        raise FrameRefused(status.HTTP_400_BAD_REQUEST, f"{NOT_AN_IMAGE} (it does not decode)")
-    return image
+    return size
 
 
 @router.post(
@@ -121,12 +118,12 @@ async def push_frame(
     source = manager.push_source(run_id)
     data = await _body_image(request, settings.max_upload_bytes)
     try:
-        image = await asyncio.to_thread(decode_pushed, data, source)
+        check_pushed(data, source)
     except FrameRefused as exc:
         raise HTTPException(exc.status_code, detail=exc.detail) from None
-    frame = await asyncio.to_thread(
-        manager.push_frame, run_id, data, t=t, image=image, arrived=arrived
-    )
+    # No decode here and nothing that blocks (the frame is queued, or the oldest dropped): on
+    # the event loop, without a hop to a thread
+    frame = manager.push_frame(run_id, data, t=t, arrived=arrived)
     active = manager.active(run_id)
     return {"frame": frame.index, "dropped": active.dropped if active is not None else 0}
 
@@ -165,14 +162,12 @@ async def push_stream(
                 await _send_error(websocket, f"frame larger than the limit of {limit} bytes")
                 continue
             try:
-                image = await asyncio.to_thread(decode_pushed, data, source)
+                check_pushed(data, source)
             except FrameRefused as exc:
                 await _send_error(websocket, exc.detail)
                 continue
             try:
-                await asyncio.to_thread(
-                    manager.push_frame, run_id, data, image=image, arrived=arrived
-                )
+                manager.push_frame(run_id, data, arrived=arrived)
             except Exception as exc:  # the run ended: tell the robot and stop
                 await _send_error(websocket, str(exc))
                 await websocket.close(
