@@ -189,6 +189,7 @@ class ActiveRun:
         assert self.mailbox is not None
         try:
             for frame in self.source.frames():
+                self.localizer.prefetch(frame)  # (a frame left encoded: its decode starts now)
                 self.mailbox.put(frame)
                 if self._stop.is_set():
                     break

@@ -87,18 +87,20 @@ class LocalizerLike(Protocol):
 
 
 def localizer_input(
-    frame: SourceFrame, localizer: LocalizerLike
+    frame: SourceFrame, localizer: LocalizerLike, *, whole: bool = False
 ) -> np.ndarray | DecodedRegion | None:
     """What ``localizer.process`` takes for ``frame``: its image, or, when the source left it
     encoded, the region the localizer asks for (``Localizer.wanted_region``) decoded from its
     bytes (``SourceFrame.decoded``); a localizer that names no region (the tests' fakes) gets
-    the whole frame as an array.  None: the bytes do not decode (an unreadable frame)."""
+    the whole frame as an array.  ``whole``: the whole frame whatever the localizer would ask
+    (from another thread than the localizer's: its region is not read).  None: the bytes do
+    not decode (an unreadable frame)."""
     wanted = getattr(localizer, "wanted_region", None)
     if wanted is None:
         if frame.image is not None or frame.encoded is None:
             return frame.image
         return decode_image(frame.encoded)
-    return frame.decoded(wanted())
+    return frame.decoded(None if whole else wanted())
 
 
 class FrameLocalizer(Protocol):
@@ -108,6 +110,8 @@ class FrameLocalizer(Protocol):
     def pid(self) -> int | None: ...
 
     def localize(self, frame: SourceFrame) -> FrameResult: ...
+
+    def prefetch(self, frame: SourceFrame) -> None: ...
 
     def reset(self) -> None: ...
 
@@ -133,6 +137,9 @@ class InProcessLocalizer:
         return self.localizer.process(
             localizer_input(frame, self.localizer), t=frame.t, frame=frame.index
         )
+
+    def prefetch(self, frame: SourceFrame) -> None:
+        pass  # (decoded when localized, in the caller's thread)
 
     def reset(self) -> None:
         self.localizer = self.make()
@@ -169,6 +176,8 @@ class LocalizerProcess:
         self._context = _CONTEXT
         self._process: Any = None
         self._conn: Connection | None = None
+        self._ahead: Connection | None = None  # frames to decode ahead (see prefetch)
+        self._ahead_lock = threading.Lock()
         self._ready = False
         self.started = 0  # processes started (1 + restarts)
         self._start()
@@ -177,15 +186,24 @@ class LocalizerProcess:
 
     def _start(self) -> None:
         parent_end, child_end = self._context.Pipe(duplex=True)
+        ahead_reader, ahead_writer = self._context.Pipe(duplex=False)
         process = self._context.Process(
             target=_child_main,
-            args=(child_end, self._blueprint, self.frame_shape, [s.name for s in self._ring]),
+            args=(
+                child_end,
+                self._blueprint,
+                self.frame_shape,
+                [s.name for s in self._ring],
+                ahead_reader,
+            ),
             name="gg-localizer",
             daemon=True,  # ended by multiprocessing when the server exits normally
         )
         process.start()
         child_end.close()  # only the child holds it now: its death is our end of file
+        ahead_reader.close()
         self._process, self._conn, self._ready = process, parent_end, False
+        self._ahead = ahead_writer
         self.started += 1
         log.info("localizer process %d started", process.pid)
 
@@ -225,6 +243,11 @@ class LocalizerProcess:
 
     def _end_process(self) -> None:
         process, conn = self._process, self._conn
+        with self._ahead_lock:
+            if self._ahead is not None:
+                with contextlib.suppress(OSError):
+                    self._ahead.close()
+                self._ahead = None
         if conn is not None:
             with contextlib.suppress(OSError):
                 conn.close()  # an idle child reads end of file and exits by itself
@@ -260,6 +283,20 @@ class LocalizerProcess:
         if kind == "error":
             raise payload
         return payload
+
+    def prefetch(self, frame: SourceFrame) -> None:
+        """Start decoding ``frame`` (left encoded) in the child now, on a thread of its own, so
+        that its decode overlaps the localization of the frame before it; ``localize(frame)``
+        then takes the decoded frame instead of decoding it.  Call it as the frame arrives (the
+        run's reader thread); a frame the child has no time for (a newer one came) is decoded
+        when localized, as without this.  Frames with pixels need no decode: nothing is sent."""
+        if not frame.left_encoded or not self._ready:
+            return
+        with self._ahead_lock:
+            if self._ahead is None:
+                return
+            with contextlib.suppress(OSError, ValueError):  # a dead child: localize says so
+                self._ahead.send((frame.index, frame.encoded))
 
     def _frame_message(self, frame: SourceFrame) -> tuple:
         image = frame.image
@@ -333,8 +370,65 @@ def describe_exit(code: int | None) -> str:
 # --- the child ------------------------------------------------------------------------------------
 
 
+class _DecodedAhead:
+    """The child's frames decoded ahead (``LocalizerProcess.prefetch``): a thread reads the
+    ahead pipe and decodes the newest frame waiting there (older waiting ones are skipped:
+    their frames were dropped, or they are decoded when localized); ``take(index)`` waits for
+    that frame's decode if it was started, else None."""
+
+    KEEP = 3  # decoded frames held at once (a few times 7 MB)
+
+    def __init__(self, conn: Connection, localizer: LocalizerLike):
+        self._conn = conn
+        self._localizer = localizer  # only for what input it takes, never its state
+        self._cond = threading.Condition()
+        self._frames: dict[int, tuple[bool, Any]] = {}  # index -> (done, decoded or None)
+        threading.Thread(target=self._run, name="gg-decode-ahead", daemon=True).start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                index, data = self._conn.recv()
+                while self._conn.poll(0):  # only the newest is worth decoding now
+                    index, data = self._conn.recv()
+            except (EOFError, OSError):
+                return
+            with self._cond:
+                self._frames[index] = (False, None)
+                while len(self._frames) > self.KEEP:
+                    self._frames.pop(next(iter(self._frames)))
+            decoded: Any
+            try:
+                frame = SourceFrame(index, 0.0, None, encoded=data)
+                decoded = localizer_input(frame, self._localizer, whole=True)
+            except Exception:  # decoded again when localized, where a failure is reported
+                log.exception("decoding frame %d ahead failed", index)
+                decoded = _NOT_DECODED
+            with self._cond:
+                if index in self._frames:
+                    self._frames[index] = (True, decoded)
+                self._cond.notify_all()
+
+    def take(self, index: int) -> Any:
+        """Frame ``index`` decoded (None: it does not decode), or ``_NOT_DECODED``."""
+        with self._cond:
+            while index in self._frames and not self._frames[index][0]:
+                self._cond.wait()
+            entry = self._frames.pop(index, None)
+            for older in [k for k in self._frames if k < index]:
+                del self._frames[older]  # frames before this one will not be localized
+        return _NOT_DECODED if entry is None else entry[1]
+
+
+_NOT_DECODED = object()
+
+
 def _child_main(
-    conn: Connection, blueprint: bytes, shape: tuple[int, int, int], ring_names: list[str]
+    conn: Connection,
+    blueprint: bytes,
+    shape: tuple[int, int, int],
+    ring_names: list[str],
+    ahead_conn: Connection,
 ) -> None:
     """The localizer process: unpickle, say ready, then answer frames until the pipe ends."""
     # Ctrl+C in a terminal reaches the whole process group: the server ends its children itself.
@@ -345,6 +439,7 @@ def _child_main(
     except Exception as exc:
         conn.send(("failed", f"{type(exc).__name__}: {exc}"))
         return
+    ahead = _DecodedAhead(ahead_conn, localizer)
     conn.send(("ready", os.getpid()))
     while True:
         try:
@@ -360,8 +455,12 @@ def _child_main(
             if kind == "shm":
                 image = np.ndarray(shape, dtype=np.uint8, buffer=ring[payload].buf)
             elif kind == "encoded":
-                encoded = SourceFrame(index, t, None, encoded=payload)
-                image = localizer_input(encoded, localizer)
+                decoded = ahead.take(index)
+                image = (
+                    localizer_input(SourceFrame(index, t, None, encoded=payload), localizer)
+                    if decoded is _NOT_DECODED
+                    else decoded
+                )
             else:
                 image = payload
             result = localizer.process(image, t=t, frame=index)
