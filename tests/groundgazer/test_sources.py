@@ -82,6 +82,24 @@ def test_pushed_bytes_that_do_not_decode_become_an_unreadable_frame():
     assert frame.image is None and frame.error and frame.encoded is None
 
 
+def test_a_push_source_that_does_not_decode_keeps_the_bytes_and_reads_only_the_header():
+    source = PushSource()
+    source.max_pixels = 32 * 24 * 4
+    data = cv2.imencode(".jpg", image(0))[1].tobytes()
+    kept = source.push(data, decode=False)
+    assert kept.image is None and kept.left_encoded and kept.encoded == data
+    assert kept.size == (32, 24) and kept.decoded(None) is not None
+    cut = source.push(data[: data.index(b"\xff\xda")], decode=False)  # a header, no scan
+    assert cut.left_encoded and cut.decoded(None) is None  # its consumer finds it unreadable
+    bomb = bytearray(data)
+    sof = bomb.index(b"\xff\xc0")
+    bomb[sof + 5 : sof + 9] = (20000).to_bytes(2, "big") * 2  # declares 20000 x 20000 px
+    refused = source.push(bytes(bomb), decode=False)
+    assert refused.encoded is None and not refused.left_encoded and "20000x20000" in refused.error
+    garbage = source.push(b"\xff\xd8\xff garbage", decode=False)
+    assert garbage.encoded is None and "header" in garbage.error
+
+
 sim = pytest.importorskip("groundgazer.sim")
 SMALL = {"image_size": (640, 400), "supersampling": 1}
 

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -121,6 +122,81 @@ def test_frames_with_only_their_encoded_bytes_are_decoded_in_the_child(tmp_path:
     assert from_bytes.pose.sigma_theta_deg == pytest.approx(float(image.mean()))
     assert from_pixels.pose.sigma_theta_deg == pytest.approx(float(image.mean()))
     assert unreadable.pose.status == "unreadable"
+
+
+def png_bytes(index: int) -> bytes:
+    ok, png = cv2.imencode(".png", fake_image(index))  # lossless: the child sees these pixels
+    assert ok
+    return png.tobytes()
+
+
+def cut_after_header(jpeg: bytes) -> bytes:
+    """A JPEG whose header (size, tables) is fine and whose scan is missing: it cannot decode."""
+    return jpeg[: jpeg.index(b"\xff\xda")]
+
+
+def test_a_frame_decoded_ahead_is_the_frame_localized(tmp_path: Path):
+    # The reader thread's prefetch starts the decode in the child; the frame's localize then
+    # uses those pixels (the fake puts their mean into sigma_theta_deg).  A prefetched frame
+    # that is never localized (dropped) costs nothing later, and bytes that do not decode are
+    # an unreadable frame, prefetched or not.
+    pid_dir = tmp_path / "pids"
+    pid_dir.mkdir()
+    localizer = LocalizerProcess(PidFileLocalizer(pid_dir=pid_dir), small_rig())
+    frames = [SourceFrame(k, k / 10, None, encoded=png_bytes(k)) for k in range(4)]
+    corrupt = cv2.imencode(".jpg", fake_image(5))[1].tobytes()
+    broken = SourceFrame(5, 0.5, None, encoded=cut_after_header(corrupt))
+    try:
+        localizer.localize(SourceFrame(9, 0.0, fake_image(9)))  # (ready: prefetch needs it)
+        for frame in frames:
+            localizer.prefetch(frame)
+        results = [localizer.localize(frame) for frame in (frames[1], frames[3])]  # 0, 2 dropped
+        localizer.prefetch(broken)
+        broken_ahead = localizer.localize(broken)
+        broken_inline = localizer.localize(replace(broken, index=6))
+    finally:
+        localizer.close()
+    means = [result.pose.sigma_theta_deg for result in results]
+    assert means == [pytest.approx(float(fake_image(k).mean())) for k in (1, 3)]
+    assert broken_ahead.pose.status == broken_inline.pose.status == "unreadable"
+
+
+def test_a_pushed_frame_corrupt_after_its_header_is_an_unreadable_frame_with_a_reason(
+    tmp_path: Path, rig_floor
+):
+    # The push route reads only the header (202); the run's localizer process finds the data
+    # does not decode: an unreadable pose row, counted, one 'unreadable' event saying why, and
+    # the frames around it get their poses on the WebSocket as before.
+    pid_dir = tmp_path / "pids"
+    pid_dir.mkdir()
+    factory = process_localizer_factory(functools.partial(PidFileLocalizer, pid_dir=pid_dir))
+    good = cv2.imencode(".jpg", fake_image(0))[1].tobytes()
+    with TestClient(fake_app(tmp_path / "data", localizer_factory=factory)) as client:
+        run_id = start(client, "push", rig_floor)
+        with client.websocket_connect(f"/ws/poses?run={run_id}") as ws:
+            bodies = [good, cut_after_header(good), png_bytes(2), cut_after_header(good)]
+            statuses: dict[int, dict] = {}
+            for body in bodies:
+                response = client.post(f"/api/push/{run_id}/frames", content=body)
+                assert response.status_code == 202, response.text
+                frame = response.json()["frame"]
+                while frame not in statuses:  # one frame at a time: none is dropped
+                    message = ws.receive_json()
+                    if message["type"] == "pose":
+                        statuses[message["frame"]] = message
+        live_jpeg = client.get(f"/api/runs/{run_id}/live.jpg")
+        run = client.post(f"/api/runs/{run_id}/stop").json()
+        poses = client.get(f"/api/runs/{run_id}/poses").json()["data"]
+        unreadable_events = events(client, run_id, "unreadable")
+    assert [statuses[k]["status"] for k in (1, 3)] == ["unreadable", "unreadable"]
+    assert statuses[0]["x_m"] is not None and statuses[2]["x_m"] is not None
+    assert statuses[2]["sigma_theta_deg"] == pytest.approx(float(fake_image(2).mean()))
+    assert (run["frames"], run["poses"], run["unreadable"], run["dropped"]) == (4, 2, 2, 0)
+    assert [p["status"] for p in poses][1::2] == ["unreadable", "unreadable"]
+    assert len(unreadable_events) == 1 and unreadable_events[0]["frame"] == 1
+    assert "does not decode" in unreadable_events[0]["message"]
+    # live.jpg decodes the newest readable frame (the server itself decoded none of them)
+    assert live_jpeg.status_code == 200 and live_jpeg.content[:2] == b"\xff\xd8"
 
 
 def test_kill_9_of_a_runs_localizer_is_an_event_and_a_new_process_takes_over(
