@@ -17,7 +17,9 @@ from server.runner import RunManager
 from server.settings import Settings
 
 
-def get_settings(connection: HTTPConnection) -> Settings:
+# Dependencies that only read app.state are ``async def``: FastAPI runs a plain ``def``
+# dependency in its thread pool, a thread hop per dependency per request (four on a push).
+async def get_settings(connection: HTTPConnection) -> Settings:
     return connection.app.state.settings
 
 
@@ -26,7 +28,7 @@ def get_session(connection: HTTPConnection) -> Iterator[Session]:
         yield session
 
 
-def get_manager(connection: HTTPConnection) -> RunManager:
+async def get_manager(connection: HTTPConnection) -> RunManager:
     return connection.app.state.manager
 
 

@@ -68,8 +68,14 @@ def token_error(
     return None
 
 
-def require_token(connection: HTTPConnection) -> None:
-    """Route dependency: raise 401/403 unless the request carries the configured token."""
+async def require_token(connection: HTTPConnection) -> None:
+    """Route dependency: raise 401/403 unless the request carries the configured token.
+    (``async``: nothing here blocks, and a plain ``def`` would cost a hop to a thread.)"""
+    check_token(connection)
+
+
+def check_token(connection: HTTPConnection) -> None:
+    """``require_token``'s check, callable from plain code."""
     settings: Settings = connection.app.state.settings
     if connection.scope["type"] != "http":
         return  # WebSocket routes check with websocket_token_error (they close with a reason)
@@ -80,7 +86,7 @@ def require_token(connection: HTTPConnection) -> None:
         raise HTTPException(status_code=code, detail=reason, headers=headers)
 
 
-def require_token_for_writes(connection: HTTPConnection) -> None:
+async def require_token_for_writes(connection: HTTPConnection) -> None:
     """App-wide dependency for state-changing HTTP methods: the origin check, then the token."""
     if (
         connection.scope["type"] == "http"
@@ -89,7 +95,7 @@ def require_token_for_writes(connection: HTTPConnection) -> None:
         reason = origin_error(connection, connection.app.state.settings)
         if reason is not None:
             raise HTTPException(status.HTTP_403_FORBIDDEN, detail=reason)
-        require_token(connection)
+        check_token(connection)
 
 
 # --- exposure -----------------------------------------------------------------------------------
