@@ -11,9 +11,13 @@ from the start of its push request to its pose message on a WebSocket client.
 2. Server: ``groundgazer serve --no-viser`` in its own process on a free 127.0.0.1 port with
    its own data dir (SQLite there, or ``--database-url``), started once for the whole bench.
 3. For each robot count: that many ``push`` runs; one process per robot with a WebSocket
-   client on ``/ws/poses?run=ID`` and a pusher (``POST /api/push/ID/frames?t=``, the frame's
-   true time since the robot's start; up to 4 requests in flight, so a slow response does not
-   hold back the camera's schedule).  All robots start together and push for ``--seconds``.
+   client on ``/ws/poses?run=ID`` and a pusher (``POST /api/push/ID/frames?t=``; up to 4
+   requests in flight, so a slow response does not hold back the camera's schedule).  ``t``
+   is the frame's time in the drive, k x 0.12 s for the k-th push (the drive's frames are
+   1/8.33 s apart, so the motion between two pushes is what the drive took); with
+   ``--frame-times push`` it is the time since the robot's start, which at 30 frames/s makes
+   the robot 3.6 times faster than it drove, faster than the localizer's motion check allows
+   (it restarts its motion history on every frame, and localizing costs more).  All robots start together and push for ``--seconds``.
    Latency = pose message received - push request started (one machine, one monotonic clock).
    Unanswered = frames pushed (202) whose pose never came (within ``--grace-s`` after the last
    push); server dropped = the run's ``dropped`` count; not sent = frames a robot skipped
@@ -53,6 +57,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 JPEG_QUALITY = 90
 IN_FLIGHT = 4  # push requests a robot keeps open at once
+DRIVE_PERIOD_S = 3.0 / 25.0  # the paper drive's frames are 1/8.33 s apart
 
 
 class BenchError(Exception):
@@ -256,19 +261,24 @@ def robot(
     start_at: float,
     warmup_s: float,
     grace_s: float,
+    frame_period_s: float | None,
     results: mp.Queue,
 ) -> None:
     """Push ``jpegs`` (in drive order) at ``fps`` from ``start_at`` (monotonic) for ``seconds``,
     receive the run's poses on a WebSocket; put a ``RobotResult`` (as a dict) on ``results``."""
     result = RobotResult(run_id)
     try:
-        _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result)
+        _robot(
+            url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, frame_period_s, result
+        )
     except Exception as exc:
         result.error = f"{type(exc).__name__}: {exc}"
     results.put(asdict(result))
 
 
-def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result) -> None:
+def _robot(
+    url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, frame_period_s, result
+) -> None:
     from websockets.sync.client import connect
 
     frames = [Path(p).read_bytes() for p in sorted(set(jpegs))]
@@ -301,13 +311,13 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
         slots = threading.BoundedSemaphore(IN_FLIGHT)
         with httpx.Client(base_url=url, timeout=10) as client:
 
-            def push(path: str) -> None:
+            def push(path: str, t: float) -> None:
                 started = time.monotonic()
                 try:
                     response = client.post(
                         f"/api/push/{run_id}/frames",
                         content=by_path[path],
-                        params={"t": f"{started - start_at:.6f}"},
+                        params={"t": f"{t:.6f}"},
                         headers={"content-type": "image/jpeg"},
                     )
                 except httpx.HTTPError:
@@ -335,7 +345,10 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
                     if not slots.acquire(blocking=False):  # the server is that far behind
                         result.skipped += 1
                         continue
-                    pool.submit(push, jpegs[order[k]])
+                    # the frame's time: the drive's own (frames k/8.33 s apart, what the
+                    # motion between them took), or with --frame-times push when it was pushed
+                    t = k * frame_period_s if frame_period_s else time.monotonic() - start_at
+                    pool.submit(push, jpegs[order[k]], t)
         last_push = time.monotonic()
         # the poses of the last frames: wait until all have come or the grace time is over
         while time.monotonic() - last_push < grace_s and not sent_at.keys() <= pose_at.keys():
@@ -415,6 +428,7 @@ def run_step(
                     "start_at": start_at,
                     "warmup_s": args.warmup_s,
                     "grace_s": args.grace_s,
+                    "frame_period_s": DRIVE_PERIOD_S if args.frame_times == "drive" else None,
                     "results": results,
                 },
                 daemon=True,
@@ -582,6 +596,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--database-url", default=None, help="e.g. postgresql+psycopg://...")
     parser.add_argument("--cache-dir", type=Path, default=None, help="rendered frames (temp dir)")
     parser.add_argument("--json", type=Path, default=None, help="write every number here")
+    parser.add_argument(
+        "--frame-times",
+        choices=("drive", "push"),
+        default="drive",
+        help="?t= of a frame: the drive's time of it (default) or when it was pushed",
+    )
     parser.add_argument(
         "--profile", type=Path, default=None, help="py-spy the server into this folder"
     )
