@@ -269,7 +269,7 @@ class ActiveRun:
         latency_ms = (time.perf_counter() - started) * 1000
         readable = frame.image is not None or frame.left_encoded
         if not readable or pose.status == PoseStatus.UNREADABLE:
-            if readable and frame.left_encoded:  # the bytes passed their header check only
+            if frame.left_encoded:  # its bytes passed their header check, not the decode
                 self._undecodable(frame)
             pose = Pose(
                 frame.index, frame.t, None, None, None, PoseStatus.UNREADABLE, pose.anchored

@@ -87,20 +87,18 @@ class LocalizerLike(Protocol):
 
 
 def localizer_input(
-    frame: SourceFrame, localizer: LocalizerLike, *, whole: bool = False
+    frame: SourceFrame, localizer: LocalizerLike
 ) -> np.ndarray | DecodedRegion | None:
     """What ``localizer.process`` takes for ``frame``: its image, or, when the source left it
     encoded, the region the localizer asks for (``Localizer.wanted_region``) decoded from its
     bytes (``SourceFrame.decoded``); a localizer that names no region (the tests' fakes) gets
-    the whole frame as an array.  ``whole``: the whole frame whatever the localizer would ask
-    (from another thread than the localizer's: its region is not read).  None: the bytes do
-    not decode (an unreadable frame)."""
+    the whole frame as an array.  None: the bytes do not decode (an unreadable frame)."""
     wanted = getattr(localizer, "wanted_region", None)
     if wanted is None:
         if frame.image is not None or frame.encoded is None:
             return frame.image
         return decode_image(frame.encoded)
-    return frame.decoded(None if whole else wanted())
+    return frame.decoded(wanted())
 
 
 class FrameLocalizer(Protocol):
@@ -374,13 +372,15 @@ class _DecodedAhead:
     """The child's frames decoded ahead (``LocalizerProcess.prefetch``): a thread reads the
     ahead pipe and decodes the newest frame waiting there (older waiting ones are skipped:
     their frames were dropped, or they are decoded when localized); ``take(index)`` waits for
-    that frame's decode if it was started, else None."""
+    that frame's decode if it was started.  The whole frame is decoded (the region the
+    localizer will ask for is its main thread's state); its pixels are those of any region
+    decode (``groundgazer.jpeg``)."""
 
     KEEP = 3  # decoded frames held at once (a few times 7 MB)
 
-    def __init__(self, conn: Connection, localizer: LocalizerLike):
+    def __init__(self, conn: Connection, *, takes_regions: bool):
         self._conn = conn
-        self._localizer = localizer  # only for what input it takes, never its state
+        self._takes_regions = takes_regions  # a DecodedRegion, or (the tests' fakes) an array
         self._cond = threading.Condition()
         self._frames: dict[int, tuple[bool, Any]] = {}  # index -> (done, decoded or None)
         threading.Thread(target=self._run, name="gg-decode-ahead", daemon=True).start()
@@ -400,7 +400,7 @@ class _DecodedAhead:
             decoded: Any
             try:
                 frame = SourceFrame(index, 0.0, None, encoded=data)
-                decoded = localizer_input(frame, self._localizer, whole=True)
+                decoded = frame.decoded(None) if self._takes_regions else decode_image(data)
             except Exception:  # decoded again when localized, where a failure is reported
                 log.exception("decoding frame %d ahead failed", index)
                 decoded = _NOT_DECODED
@@ -439,7 +439,7 @@ def _child_main(
     except Exception as exc:
         conn.send(("failed", f"{type(exc).__name__}: {exc}"))
         return
-    ahead = _DecodedAhead(ahead_conn, localizer)
+    ahead = _DecodedAhead(ahead_conn, takes_regions=hasattr(localizer, "wanted_region"))
     conn.send(("ready", os.getpid()))
     while True:
         try:
