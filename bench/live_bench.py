@@ -26,6 +26,9 @@ from the start of its push request to its pose message on a WebSocket client.
    robot (the localizer's first search) is left out of the percentiles, not of the counts.
    The server's own view (``live.arrival_to_broadcast_p50/p99_ms``, last 300 frames) is
    read from ``GET /api/runs/ID/stats`` before each run is stopped.
+With ``--profile DIR`` py-spy (``pip install py-spy``) samples the server process while the
+robots push, one collapsed-stack file per step.  The server process's CPU and its
+descendants' (the runs' localizer processes) are reported apart, per frame.
 Prints a markdown table (one row per robot count and rate) with the load average before and
 during and the cores; ``--json`` writes every number.  A bench that does not finish within
 ``--deadline-s`` stops its robots and the server and exits 1.
@@ -532,6 +535,8 @@ def _profile(
     delay = max(0.0, start_at + args.warmup_s - time.monotonic())
     duration = max(1, int(args.seconds - args.warmup_s))
     py_spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
+    if not Path(py_spy).is_file():
+        raise BenchError("--profile needs py-spy: pip install py-spy")
     command = [py_spy, "record", "-p", str(server.pid), "-r", "200", "-d", str(duration)]
     command += ["-f", "raw", "-o", str(out), "--nonblocking"]
     script = f"sleep {delay:.2f}; exec {' '.join(command)}"
