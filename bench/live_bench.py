@@ -11,9 +11,13 @@ from the start of its push request to its pose message on a WebSocket client.
 2. Server: ``groundgazer serve --no-viser`` in its own process on a free 127.0.0.1 port with
    its own data dir (SQLite there, or ``--database-url``), started once for the whole bench.
 3. For each robot count: that many ``push`` runs; one process per robot with a WebSocket
-   client on ``/ws/poses?run=ID`` and a pusher (``POST /api/push/ID/frames?t=``, the frame's
-   true time since the robot's start; up to 4 requests in flight, so a slow response does not
-   hold back the camera's schedule).  All robots start together and push for ``--seconds``.
+   client on ``/ws/poses?run=ID`` and a pusher (``POST /api/push/ID/frames?t=``; up to 4
+   requests in flight, so a slow response does not hold back the camera's schedule).  ``t``
+   is the frame's time in the drive, k x 0.12 s for the k-th push (the drive's frames are
+   1/8.33 s apart, so the motion between two pushes is what the drive took); with
+   ``--frame-times push`` it is the time since the robot's start, which at 30 frames/s makes
+   the robot 3.6 times faster than it drove, faster than the localizer's motion check allows
+   (it restarts its motion history on every frame, and localizing costs more).  All robots start together and push for ``--seconds``.
    Latency = pose message received - push request started (one machine, one monotonic clock).
    Unanswered = frames pushed (202) whose pose never came (within ``--grace-s`` after the last
    push); server dropped = the run's ``dropped`` count; not sent = frames a robot skipped
@@ -22,6 +26,9 @@ from the start of its push request to its pose message on a WebSocket client.
    robot (the localizer's first search) is left out of the percentiles, not of the counts.
    The server's own view (``live.arrival_to_broadcast_p50/p99_ms``, last 300 frames) is
    read from ``GET /api/runs/ID/stats`` before each run is stopped.
+With ``--profile DIR`` py-spy (``pip install py-spy``) samples the server process while the
+robots push, one collapsed-stack file per step.  The server process's CPU and its
+descendants' (the runs' localizer processes) are reported apart, per frame.
 Prints a markdown table (one row per robot count and rate) with the load average before and
 during and the cores; ``--json`` writes every number.  A bench that does not finish within
 ``--deadline-s`` stops its robots and the server and exits 1.
@@ -33,6 +40,7 @@ import argparse
 import json
 import multiprocessing as mp
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -52,6 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 JPEG_QUALITY = 90
 IN_FLIGHT = 4  # push requests a robot keeps open at once
+DRIVE_PERIOD_S = 3.0 / 25.0  # the paper drive's frames are 1/8.33 s apart
 
 
 class BenchError(Exception):
@@ -162,9 +171,13 @@ class ServerProcess:
             process.kill()
             process.wait(5)
 
-    def cpu_s(self) -> float | None:
-        """CPU seconds (user + system) of the server and its direct child processes (a localizer
-        process per run, once runs have them); None where /proc is not there."""
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid if self._process is not None else None
+
+    def cpu_s(self) -> ProcessCpu | None:
+        """CPU seconds (user + system) of the server process and of its descendants (the fork
+        server and the runs' localizer processes); None where /proc is not there."""
         if self._process is None:
             return None
         return process_tree_cpu_s(self._process.pid)
@@ -182,19 +195,39 @@ def _stat_fields(pid: str) -> list[str] | None:
     return text[text.rindex(")") + 2 :].split()  # the fields after "pid (comm)"
 
 
-def process_tree_cpu_s(pid: int) -> float | None:
-    """utime + stime of ``pid`` and of its direct children (Linux /proc), in seconds."""
+@dataclass(frozen=True)
+class ProcessCpu:
+    """CPU seconds (user + system) of one process and, separately, of its living descendants."""
+
+    server_s: float
+    descendants_s: float
+
+    def __sub__(self, other: ProcessCpu) -> ProcessCpu:
+        return ProcessCpu(self.server_s - other.server_s, self.descendants_s - other.descendants_s)
+
+
+def process_tree_cpu_s(pid: int) -> ProcessCpu | None:
+    """utime + stime of ``pid``, and of all its living descendants (Linux /proc), in seconds.
+    A localizer process is a grandchild (the fork server's child), so all descendants count;
+    take the second sample before the runs stop, while their processes still live."""
     ticks = os.sysconf("SC_CLK_TCK")
     own = _stat_fields(str(pid))
     if own is None:
         return None
-    total = int(own[11]) + int(own[12])  # utime, stime (fields 14, 15 of proc(5))
+    parents: dict[str, str] = {}
+    cpu: dict[str, int] = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and entry.name != str(pid):
             fields = _stat_fields(entry.name)
-            if fields is not None and fields[1] == str(pid):  # ppid
-                total += int(fields[11]) + int(fields[12])
-    return total / ticks
+            if fields is not None:
+                parents[entry.name] = fields[1]  # ppid
+                cpu[entry.name] = int(fields[11]) + int(fields[12])  # utime, stime (proc(5))
+    tree, frontier = set(), {str(pid)}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - tree
+        tree |= frontier
+    descendants = sum(cpu[child] for child in tree)
+    return ProcessCpu((int(own[11]) + int(own[12])) / ticks, descendants / ticks)
 
 
 def api(client: httpx.Client, method: str, path: str, **kwargs) -> dict:
@@ -231,19 +264,24 @@ def robot(
     start_at: float,
     warmup_s: float,
     grace_s: float,
+    frame_period_s: float | None,
     results: mp.Queue,
 ) -> None:
     """Push ``jpegs`` (in drive order) at ``fps`` from ``start_at`` (monotonic) for ``seconds``,
     receive the run's poses on a WebSocket; put a ``RobotResult`` (as a dict) on ``results``."""
     result = RobotResult(run_id)
     try:
-        _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result)
+        _robot(
+            url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, frame_period_s, result
+        )
     except Exception as exc:
         result.error = f"{type(exc).__name__}: {exc}"
     results.put(asdict(result))
 
 
-def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result) -> None:
+def _robot(
+    url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, frame_period_s, result
+) -> None:
     from websockets.sync.client import connect
 
     frames = [Path(p).read_bytes() for p in sorted(set(jpegs))]
@@ -276,13 +314,13 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
         slots = threading.BoundedSemaphore(IN_FLIGHT)
         with httpx.Client(base_url=url, timeout=10) as client:
 
-            def push(path: str) -> None:
+            def push(path: str, t: float) -> None:
                 started = time.monotonic()
                 try:
                     response = client.post(
                         f"/api/push/{run_id}/frames",
                         content=by_path[path],
-                        params={"t": f"{started - start_at:.6f}"},
+                        params={"t": f"{t:.6f}"},
                         headers={"content-type": "image/jpeg"},
                     )
                 except httpx.HTTPError:
@@ -310,7 +348,10 @@ def _robot(url, run_id, jpegs, fps, seconds, start_at, warmup_s, grace_s, result
                     if not slots.acquire(blocking=False):  # the server is that far behind
                         result.skipped += 1
                         continue
-                    pool.submit(push, jpegs[order[k]])
+                    # the frame's time: the drive's own (frames k/8.33 s apart, what the
+                    # motion between them took), or with --frame-times push when it was pushed
+                    t = k * frame_period_s if frame_period_s else time.monotonic() - start_at
+                    pool.submit(push, jpegs[order[k]], t)
         last_push = time.monotonic()
         # the poses of the last frames: wait until all have come or the grace time is over
         while time.monotonic() - last_push < grace_s and not sent_at.keys() <= pose_at.keys():
@@ -350,7 +391,8 @@ class StepResult:
     request_p50_ms: float | None  # the push request alone (to its 202)
     request_p99_ms: float | None
     localized: int  # frames the runs localized (the server's ``frames``)
-    server_cpu_s: float | None  # server CPU (all threads, children too) over the step
+    server_cpu_s: float | None  # the server process's CPU (all its threads) over the step
+    localizer_cpu_s: float | None  # its descendants' (the runs' localizer processes) likewise
     server_p50_ms: list[float | None]  # per run, the server's arrival -> broadcast
     server_p99_ms: list[float | None]
     late_ms_max: float
@@ -389,6 +431,7 @@ def run_step(
                     "start_at": start_at,
                     "warmup_s": args.warmup_s,
                     "grace_s": args.grace_s,
+                    "frame_period_s": DRIVE_PERIOD_S if args.frame_times == "drive" else None,
                     "results": results,
                 },
                 daemon=True,
@@ -399,6 +442,7 @@ def run_step(
         cpu_before = server.cpu_s()
         for process in processes:
             process.start()
+        profiler = _profile(server, args, robots=robots, fps=fps, start_at=start_at)
         deadline = start_at + args.seconds + args.grace_s + 60
         collected: list[dict] = []
         load_during = load_before
@@ -418,7 +462,10 @@ def run_step(
                             f"{robots} robot(s): a robot process died without a result"
                         )
             stats = [client.get(f"/api/runs/{run_id}/stats").json() for run_id in run_ids]
+            cpu_after = server.cpu_s()  # before the stop ends the runs' localizer processes
         finally:
+            if profiler is not None:
+                profiler.wait(args.seconds + 30)
             for process in processes:
                 process.join(5)
                 if process.is_alive():
@@ -426,11 +473,10 @@ def run_step(
             for run_id in run_ids:
                 with suppress(httpx.HTTPError):
                     client.post(f"/api/runs/{run_id}/stop")
-        cpu_after = server.cpu_s()
         runs = [api(client, "GET", f"/api/runs/{run_id}") for run_id in run_ids]
     dropped = [run["dropped"] for run in runs]
     localized = sum(run["frames"] for run in runs)
-    cpu_s = cpu_after - cpu_before if cpu_before is not None and cpu_after is not None else None
+    cpu = cpu_after - cpu_before if cpu_before is not None and cpu_after is not None else None
     latencies = np.array([ms for r in collected for ms in r["latencies_ms"]], dtype=np.float64)
     requests = np.array([ms for r in collected for ms in r["request_ms"]], dtype=np.float64)
 
@@ -451,7 +497,8 @@ def run_step(
         unanswered_warmup=sum(r["unanswered_warmup"] for r in collected),
         server_dropped=sum(dropped),
         localized=localized,
-        server_cpu_s=cpu_s,
+        server_cpu_s=cpu.server_s if cpu is not None else None,
+        localizer_cpu_s=cpu.descendants_s if cpu is not None else None,
         p50_ms=pct(50),
         p95_ms=pct(95),
         p99_ms=pct(99),
@@ -472,10 +519,28 @@ def _ms(value: float | None) -> str:
     return "—" if value is None else f"{value:.0f}"
 
 
-def _cpu_per(step: StepResult, frames: int) -> str:
-    return _ms(
-        step.server_cpu_s * 1000 / frames if step.server_cpu_s is not None and frames else None
-    )
+def _cpu_per(cpu_s: float | None, frames: int) -> str:
+    return _ms(cpu_s * 1000 / frames if cpu_s is not None and frames else None)
+
+
+def _profile(
+    server: ServerProcess, args: argparse.Namespace, *, robots: int, fps: float, start_at: float
+) -> subprocess.Popen | None:
+    """With ``--profile DIR``: py-spy samples the server process while the robots push (after
+    their warm-up), into ``DIR/server-<robots>x<fps>.txt`` (collapsed stacks, one per line)."""
+    if args.profile is None or server.pid is None:
+        return None
+    args.profile.mkdir(parents=True, exist_ok=True)
+    out = args.profile / f"server-{robots}x{fps:g}.txt"
+    delay = max(0.0, start_at + args.warmup_s - time.monotonic())
+    duration = max(1, int(args.seconds - args.warmup_s))
+    py_spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
+    if not Path(py_spy).is_file():
+        raise BenchError("--profile needs py-spy: pip install py-spy")
+    command = [py_spy, "record", "-p", str(server.pid), "-r", "200", "-d", str(duration)]
+    command += ["-f", "raw", "-o", str(out), "--nonblocking"]
+    script = f"sleep {delay:.2f}; exec {' '.join(command)}"
+    return subprocess.Popen(["sh", "-c", script], stdout=subprocess.DEVNULL)
 
 
 def _per_run(values: list[float | None]) -> str:
@@ -486,9 +551,10 @@ def markdown_table(steps: list[StepResult]) -> str:
     lines = [
         "| robots x frames/s | pushed (not sent) | push→pose p50 / p95 / p99 / max (ms) | unanswered (warm-up) "
         "| server dropped | push request p50 / p99 (ms) "
-        "| server arrival→broadcast p50 / p99 per run (ms) | server CPU per pushed / per localized frame (ms) "
+        "| server arrival→broadcast p50 / p99 per run (ms) | server process CPU per pushed frame (ms) "
+        "| localizer processes CPU per localized frame (ms) "
         "| load before → during | cores |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in steps:
         latency = " / ".join(_ms(v) for v in (s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms))
@@ -497,7 +563,7 @@ def markdown_table(steps: list[StepResult]) -> str:
             f"| {s.robots} x {s.fps:g} | {s.pushed} ({s.skipped}) | {latency} "
             f"| {s.unanswered} ({s.unanswered_warmup}) | {s.server_dropped} "
             f"| {_ms(s.request_p50_ms)} / {_ms(s.request_p99_ms)} | {server} "
-            f"| {_cpu_per(s, s.pushed)} / {_cpu_per(s, s.localized)} "
+            f"| {_cpu_per(s.server_cpu_s, s.pushed)} | {_cpu_per(s.localizer_cpu_s, s.localized)} "
             f"| {s.load_before[0]:.2f} → {s.load_during[0]:.2f} | {s.cores} |"
         )
     return "\n".join(lines)
@@ -535,6 +601,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--database-url", default=None, help="e.g. postgresql+psycopg://...")
     parser.add_argument("--cache-dir", type=Path, default=None, help="rendered frames (temp dir)")
     parser.add_argument("--json", type=Path, default=None, help="write every number here")
+    parser.add_argument(
+        "--frame-times",
+        choices=("drive", "push"),
+        default="drive",
+        help="?t= of a frame: the drive's time of it (default) or when it was pushed",
+    )
+    parser.add_argument(
+        "--profile", type=Path, default=None, help="py-spy the server into this folder"
+    )
     args = parser.parse_args(argv)
     try:
         steps = parse_steps(args.robots, args.fps)

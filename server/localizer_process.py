@@ -22,8 +22,9 @@ How a frame crosses (one frame in flight at a time, the worker waits for its res
 - a decoded image (today's sources decode before the run sees the frame) is copied into one
   of a small ring of ``multiprocessing.shared_memory`` buffers of the camera's size, and only
   the buffer's number and the shape go through the pipe: one ~7 MB memcpy, no pickling;
-- a frame that has only its encoded bytes (``image`` None, ``encoded`` set) is sent as the
-  bytes and decoded in the child, where a later decode-what-is-read step belongs;
+- a frame that has only its encoded bytes (``image`` None, ``encoded`` set: every pushed
+  frame) is sent as the bytes (one pickled copy, ~350 kB) and decoded in the child, only
+  what the localizer reads (``localizer_input``), so the server's process decodes nothing;
 - an unreadable frame is sent as nothing.
 
 The ``FrameResult`` comes back pickled, without ``measurement.marker_mask`` (the marker
@@ -56,7 +57,7 @@ import numpy as np
 from groundgazer.jpeg import DecodedRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.rig import Rig
-from groundgazer.sources import SourceFrame
+from groundgazer.sources import SourceFrame, decode_image
 
 log = logging.getLogger(__name__)
 
@@ -89,10 +90,15 @@ def localizer_input(
     frame: SourceFrame, localizer: LocalizerLike
 ) -> np.ndarray | DecodedRegion | None:
     """What ``localizer.process`` takes for ``frame``: its image, or, when the source left it
-    encoded, the region the localizer asks for (``Localizer.wanted_region``; fakes ask for
-    none: the whole frame) decoded from its bytes (``SourceFrame.decoded``)."""
+    encoded, the region the localizer asks for (``Localizer.wanted_region``) decoded from its
+    bytes (``SourceFrame.decoded``); a localizer that names no region (the tests' fakes) gets
+    the whole frame as an array.  None: the bytes do not decode (an unreadable frame)."""
     wanted = getattr(localizer, "wanted_region", None)
-    return frame.decoded(wanted() if wanted is not None else None)
+    if wanted is None:
+        if frame.image is not None or frame.encoded is None:
+            return frame.image
+        return decode_image(frame.encoded)
+    return frame.decoded(wanted())
 
 
 class FrameLocalizer(Protocol):
@@ -102,6 +108,8 @@ class FrameLocalizer(Protocol):
     def pid(self) -> int | None: ...
 
     def localize(self, frame: SourceFrame) -> FrameResult: ...
+
+    def prefetch(self, frame: SourceFrame) -> None: ...
 
     def reset(self) -> None: ...
 
@@ -127,6 +135,9 @@ class InProcessLocalizer:
         return self.localizer.process(
             localizer_input(frame, self.localizer), t=frame.t, frame=frame.index
         )
+
+    def prefetch(self, frame: SourceFrame) -> None:
+        pass  # (decoded when localized, in the caller's thread)
 
     def reset(self) -> None:
         self.localizer = self.make()
@@ -163,6 +174,8 @@ class LocalizerProcess:
         self._context = _CONTEXT
         self._process: Any = None
         self._conn: Connection | None = None
+        self._ahead: Connection | None = None  # frames to decode ahead (see prefetch)
+        self._ahead_lock = threading.Lock()
         self._ready = False
         self.started = 0  # processes started (1 + restarts)
         self._start()
@@ -171,15 +184,24 @@ class LocalizerProcess:
 
     def _start(self) -> None:
         parent_end, child_end = self._context.Pipe(duplex=True)
+        ahead_reader, ahead_writer = self._context.Pipe(duplex=False)
         process = self._context.Process(
             target=_child_main,
-            args=(child_end, self._blueprint, self.frame_shape, [s.name for s in self._ring]),
+            args=(
+                child_end,
+                self._blueprint,
+                self.frame_shape,
+                [s.name for s in self._ring],
+                ahead_reader,
+            ),
             name="gg-localizer",
             daemon=True,  # ended by multiprocessing when the server exits normally
         )
         process.start()
         child_end.close()  # only the child holds it now: its death is our end of file
+        ahead_reader.close()
         self._process, self._conn, self._ready = process, parent_end, False
+        self._ahead = ahead_writer
         self.started += 1
         log.info("localizer process %d started", process.pid)
 
@@ -219,6 +241,11 @@ class LocalizerProcess:
 
     def _end_process(self) -> None:
         process, conn = self._process, self._conn
+        with self._ahead_lock:
+            if self._ahead is not None:
+                with contextlib.suppress(OSError):
+                    self._ahead.close()
+                self._ahead = None
         if conn is not None:
             with contextlib.suppress(OSError):
                 conn.close()  # an idle child reads end of file and exits by itself
@@ -254,6 +281,20 @@ class LocalizerProcess:
         if kind == "error":
             raise payload
         return payload
+
+    def prefetch(self, frame: SourceFrame) -> None:
+        """Start decoding ``frame`` (left encoded) in the child now, on a thread of its own, so
+        that its decode overlaps the localization of the frame before it; ``localize(frame)``
+        then takes the decoded frame instead of decoding it.  Call it as the frame arrives (the
+        run's reader thread); a frame the child has no time for (a newer one came) is decoded
+        when localized, as without this.  Frames with pixels need no decode: nothing is sent."""
+        if not frame.left_encoded or not self._ready:
+            return
+        with self._ahead_lock:
+            if self._ahead is None:
+                return
+            with contextlib.suppress(OSError, ValueError):  # a dead child: localize says so
+                self._ahead.send((frame.index, frame.encoded))
 
     def _frame_message(self, frame: SourceFrame) -> tuple:
         image = frame.image
@@ -327,8 +368,67 @@ def describe_exit(code: int | None) -> str:
 # --- the child ------------------------------------------------------------------------------------
 
 
+class _DecodedAhead:
+    """The child's frames decoded ahead (``LocalizerProcess.prefetch``): a thread reads the
+    ahead pipe and decodes the newest frame waiting there (older waiting ones are skipped:
+    their frames were dropped, or they are decoded when localized); ``take(index)`` waits for
+    that frame's decode if it was started.  The whole frame is decoded (the region the
+    localizer will ask for is its main thread's state); its pixels are those of any region
+    decode (``groundgazer.jpeg``)."""
+
+    KEEP = 3  # decoded frames held at once (a few times 7 MB)
+
+    def __init__(self, conn: Connection, *, takes_regions: bool):
+        self._conn = conn
+        self._takes_regions = takes_regions  # a DecodedRegion, or (the tests' fakes) an array
+        self._cond = threading.Condition()
+        self._frames: dict[int, tuple[bool, Any]] = {}  # index -> (done, decoded or None)
+        threading.Thread(target=self._run, name="gg-decode-ahead", daemon=True).start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                index, data = self._conn.recv()
+                while self._conn.poll(0):  # only the newest is worth decoding now
+                    index, data = self._conn.recv()
+            except (EOFError, OSError):
+                return
+            with self._cond:
+                self._frames[index] = (False, None)
+                while len(self._frames) > self.KEEP:
+                    self._frames.pop(next(iter(self._frames)))
+            decoded: Any
+            try:
+                frame = SourceFrame(index, 0.0, None, encoded=data)
+                decoded = frame.decoded(None) if self._takes_regions else decode_image(data)
+            except Exception:  # decoded again when localized, where a failure is reported
+                log.exception("decoding frame %d ahead failed", index)
+                decoded = _NOT_DECODED
+            with self._cond:
+                if index in self._frames:
+                    self._frames[index] = (True, decoded)
+                self._cond.notify_all()
+
+    def take(self, index: int) -> Any:
+        """Frame ``index`` decoded (None: it does not decode), or ``_NOT_DECODED``."""
+        with self._cond:
+            while index in self._frames and not self._frames[index][0]:
+                self._cond.wait()
+            entry = self._frames.pop(index, None)
+            for older in [k for k in self._frames if k < index]:
+                del self._frames[older]  # frames before this one will not be localized
+        return _NOT_DECODED if entry is None else entry[1]
+
+
+_NOT_DECODED = object()
+
+
 def _child_main(
-    conn: Connection, blueprint: bytes, shape: tuple[int, int, int], ring_names: list[str]
+    conn: Connection,
+    blueprint: bytes,
+    shape: tuple[int, int, int],
+    ring_names: list[str],
+    ahead_conn: Connection,
 ) -> None:
     """The localizer process: unpickle, say ready, then answer frames until the pipe ends."""
     # Ctrl+C in a terminal reaches the whole process group: the server ends its children itself.
@@ -339,6 +439,7 @@ def _child_main(
     except Exception as exc:
         conn.send(("failed", f"{type(exc).__name__}: {exc}"))
         return
+    ahead = _DecodedAhead(ahead_conn, takes_regions=hasattr(localizer, "wanted_region"))
     conn.send(("ready", os.getpid()))
     while True:
         try:
@@ -354,8 +455,12 @@ def _child_main(
             if kind == "shm":
                 image = np.ndarray(shape, dtype=np.uint8, buffer=ring[payload].buf)
             elif kind == "encoded":
-                encoded = SourceFrame(index, t, None, encoded=payload)
-                image = localizer_input(encoded, localizer)
+                decoded = ahead.take(index)
+                image = (
+                    localizer_input(SourceFrame(index, t, None, encoded=payload), localizer)
+                    if decoded is _NOT_DECODED
+                    else decoded
+                )
             else:
                 image = payload
             result = localizer.process(image, t=t, frame=index)
