@@ -121,6 +121,19 @@ def image_size(data: bytes) -> tuple[int, int] | None:
     return _pillow_size(data)
 
 
+def image_is_whole(data: bytes) -> bool:
+    """Whether encoded bytes end as a whole image does: a JPEG with its end-of-image marker, a
+    PNG with its IEND chunk (trailing zero padding allowed); other formats are not checked.
+    Read without decoding: a frame cut off in transfer (a camera or robot link that dropped
+    mid-frame) is told from one that arrived whole, whose data may still not decode."""
+    end = data.rstrip(b"\0")
+    if data.startswith(_PNG_MAGIC):
+        return end.endswith(b"IEND\xaeB`\x82")
+    if data.startswith(b"\xff\xd8"):
+        return end.endswith(b"\xff\xd9")
+    return True
+
+
 def _jpeg_size(data: bytes) -> tuple[int, int] | None:
     """Walk the JPEG marker segments to the first start-of-frame (ITU T.81, B.2.2)."""
     at = 2

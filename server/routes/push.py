@@ -5,7 +5,8 @@ or multipart with the image as its first file; ``?t=`` gives the frame time in
 seconds (default: arrival time).  ``WS /ws/push/{run_id}``: every binary message is
 one frame; problems come back as ``{"type": "error", "detail": ...}`` text messages.
 Both need the API token when one is configured (WebSocket: header or ``?token=``);
-frames over ``GG_MAX_UPLOAD_BYTES`` get 413, non-images 400 "not a JPEG/PNG image".
+frames over ``GG_MAX_UPLOAD_BYTES`` get 413, non-images and images cut off in transfer 400
+"not a JPEG/PNG image".
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisco
 from starlette.datastructures import UploadFile
 
 from groundgazer.errors import ImageTooLarge
-from groundgazer.sources import PushSource, check_image_pixels
+from groundgazer.sources import PushSource, check_image_pixels, image_is_whole
 from server.deps import ManagerDep, SettingsDep
 from server.errors import error_responses, refuse_websocket, ws_reason
 from server.params import FrameTime, RunId
@@ -83,9 +84,11 @@ def check_pushed(data: bytes, source: PushSource) -> tuple[int, int]:
     """The (width, height) the pushed bytes' header declares: FrameRefused unless they are a
     JPEG/PNG whose declared size is within the run's limit (``source.max_pixels``: a few times
     its camera's pixels, never over GG_MAX_FRAME_PIXELS), so a small file declaring a huge
-    image (a decompression bomb) is never decoded.  Only the header is read (microseconds):
-    the frame is decoded in the run's localizer process, and bytes whose header is fine but
-    whose data does not decode are stored there as an unreadable frame, with a run event."""
+    image (a decompression bomb) is never decoded, and that end as a whole image (a frame cut
+    off in transfer is refused, so the robot can send it again).  Only the header and the
+    last bytes are read (microseconds): the frame is decoded in the run's localizer process,
+    and bytes that arrived whole but whose data does not decode are stored there as an
+    unreadable frame, with a run event."""
     if image_kind(data) is None:
         raise FrameRefused(status.HTTP_400_BAD_REQUEST, NOT_AN_IMAGE)
     try:
@@ -96,6 +99,11 @@ def check_pushed(data: bytes, source: PushSource) -> tuple[int, int]:
         ) from None
     if size is None:
         raise FrameRefused(status.HTTP_400_BAD_REQUEST, f"{NOT_AN_IMAGE} (no readable header)")
+    if not image_is_whole(data):
+        raise FrameRefused(
+            status.HTTP_400_BAD_REQUEST,
+            f"{NOT_AN_IMAGE} (cut off: it has no end-of-image marker; was the upload interrupted?)",
+        )
     return size
 
 

@@ -124,6 +124,11 @@ def test_pushed_frames_are_validated_and_size_limited(client, inputs):
     assert corrupt.status_code == 400 and corrupt.json()["detail"] == "not a JPEG/PNG image"
     truncated = client.post(url, content=jpeg(2)[:40])
     assert truncated.status_code == 400 and "not a JPEG/PNG image" in truncated.json()["detail"]
+    # its header whole but its scan cut off in transfer: refused, so the robot can send it again
+    cut_off = client.post(url, content=jpeg(2)[: len(jpeg(2)) - 50])
+    assert cut_off.status_code == 400 and "cut off" in cut_off.json()["detail"]
+    # a whole JPEG followed by the zero padding some cameras add is taken
+    assert client.post(url, content=jpeg(3) + bytes(16)).status_code == 202
     oversize = client.post(url, content=b"\xff\xd8\xff" + bytes(30_000))
     assert oversize.status_code == 413 and "limit" in oversize.json()["detail"]
     oversize_multipart = client.post(
@@ -132,7 +137,7 @@ def test_pushed_frames_are_validated_and_size_limited(client, inputs):
     assert oversize_multipart.status_code == 413
     time.sleep(0.2)
     stopped = client.post(f"/api/runs/{run_id}/stop").json()
-    assert stopped["frames"] + stopped["dropped"] == 2 and stopped["unreadable"] == 0
+    assert stopped["frames"] + stopped["dropped"] == 3 and stopped["unreadable"] == 0
     poses = client.get(f"/api/runs/{run_id}/poses").json()["data"]
     assert 12.5 in [p["t"] for p in poses] or stopped["dropped"] > 0
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import cv2
 import httpx
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -135,6 +136,16 @@ def cut_after_header(jpeg: bytes) -> bytes:
     return jpeg[: jpeg.index(b"\xff\xda")]
 
 
+def undecodable(jpeg: bytes) -> bytes:
+    """A whole JPEG (header, scan, end marker) that cannot decode: its first component names a
+    quantization table (3) that the file does not define."""
+    at = jpeg.index(b"\xff\xc0") + 2 + 2 + 1 + 2 + 2 + 1  # SOF0: length, P, Y, X, Nf
+    broken = bytearray(jpeg)
+    broken[at + 2] = 3  # component 1: C, H/V, Tq
+    assert cv2.imdecode(np.frombuffer(bytes(broken), np.uint8), cv2.IMREAD_COLOR) is None
+    return bytes(broken)
+
+
 def test_a_frame_decoded_ahead_is_the_frame_localized(tmp_path: Path):
     # The reader thread's prefetch starts the decode in the child; the frame's localize then
     # uses those pixels (the fake puts their mean into sigma_theta_deg).  A prefetched frame
@@ -164,8 +175,8 @@ def test_a_frame_decoded_ahead_is_the_frame_localized(tmp_path: Path):
 def test_a_pushed_frame_corrupt_after_its_header_is_an_unreadable_frame_with_a_reason(
     tmp_path: Path, rig_floor
 ):
-    # The push route reads only the header (202); the run's localizer process finds the data
-    # does not decode: an unreadable pose row, counted, one 'unreadable' event saying why, and
+    # The push route reads only the header and the end marker (202); the run's localizer
+    # process finds the data does not decode: an unreadable pose row, counted, one 'unreadable' event saying why, and
     # the frames around it get their poses on the WebSocket as before.
     pid_dir = tmp_path / "pids"
     pid_dir.mkdir()
@@ -174,7 +185,7 @@ def test_a_pushed_frame_corrupt_after_its_header_is_an_unreadable_frame_with_a_r
     with TestClient(fake_app(tmp_path / "data", localizer_factory=factory)) as client:
         run_id = start(client, "push", rig_floor)
         with client.websocket_connect(f"/ws/poses?run={run_id}") as ws:
-            bodies = [good, cut_after_header(good), png_bytes(2), cut_after_header(good)]
+            bodies = [good, undecodable(good), png_bytes(2), undecodable(good)]
             statuses: dict[int, dict] = {}
             for body in bodies:
                 response = client.post(f"/api/push/{run_id}/frames", content=body)
