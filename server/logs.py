@@ -6,6 +6,11 @@ WebSocket), and uvicorn's access log writes the full path.  ``RedactSecrets`` re
 record's message and arguments to ``[redacted]``; ``install_redaction()`` puts it on
 uvicorn's loggers and on the root logger's handlers (the lifespan calls it, after uvicorn
 configured logging, so every way of running the app is covered).
+
+``QuietFramePushes`` keeps one more kind of line out of the access log: a frame push taken
+(``POST /api/push/.../frames`` answered 202).  A robot at 30 frames/s would write 30 lines a
+second, and writing them was 5-15 % of the server process's CPU under push load; the run's
+counters and events say what arrived, and a refused push (4xx) is still logged.
 """
 
 from __future__ import annotations
@@ -38,12 +43,34 @@ class RedactSecrets(logging.Filter):
         return True
 
 
+class QuietFramePushes(logging.Filter):
+    """Drops uvicorn access records of frame pushes taken (args: client, method, path,
+    HTTP version, status)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        args = record.args
+        if isinstance(args, tuple) and len(args) == 5:
+            _, method, path, _, status = args
+            if (
+                method == "POST"
+                and status == 202
+                and isinstance(path, str)
+                and path.startswith("/api/push/")
+            ):
+                return False
+        return True
+
+
 _FILTER = RedactSecrets()
+_QUIET = QuietFramePushes()
 
 
 def install_redaction() -> None:
-    """Add the filter to uvicorn's and our loggers and to every handler they write through
-    (idempotent)."""
+    """Add the filter to uvicorn's and our loggers and to every handler they write through,
+    and ``QuietFramePushes`` to uvicorn's access logger (idempotent)."""
+    access = logging.getLogger("uvicorn.access")
+    if _QUIET not in access.filters:
+        access.addFilter(_QUIET)
     for name in LOGGERS:
         logger = logging.getLogger(name)
         if _FILTER not in logger.filters:

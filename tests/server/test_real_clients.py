@@ -84,3 +84,23 @@ def test_the_push_token_is_not_written_to_the_access_log(served):
     assert f"/ws/push/{run_id}" in lines and "/api/runs?" in lines  # the lines were logged
     assert TOKEN not in lines
     assert "token=[redacted]" in lines
+
+
+def test_frame_pushes_taken_are_not_access_logged_and_refused_ones_are(served):
+    """30 frames/s per robot would be 30 access lines a second; a refused push still shows."""
+    import cv2
+    import httpx
+
+    from server.testing import fake_image
+
+    url, rig, floor, collect = served
+    run_id = push_run(url, rig, floor)
+    headers = {"Authorization": f"Bearer {TOKEN}"}
+    frame = cv2.imencode(".jpg", fake_image(0))[1].tobytes()
+    push = f"{url}/api/push/{run_id}/frames"
+    assert httpx.post(push, content=frame, headers=headers).status_code == 202
+    assert httpx.post(push, content=b"GIF89a", headers=headers).status_code == 400
+    assert httpx.get(f"{url}/api/runs/{run_id}", headers=headers).status_code == 200
+    lines = [line for line in collect.lines if f"/api/push/{run_id}/frames" in line]
+    assert len(lines) == 1 and "400" in lines[0]
+    assert any(f"/api/runs/{run_id} " in line for line in collect.lines)  # others still are
