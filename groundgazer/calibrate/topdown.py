@@ -63,8 +63,22 @@ from groundgazer.rig import Crosshair, Rig, TopDown
 log = logging.getLogger(__name__)
 
 
+class _CameraOverFloor:
+    """The written rig's camera height (m) and tilt (deg) over the floor."""
+
+    rig: Rig
+
+    @property
+    def camera_height_m(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[0]
+
+    @property
+    def camera_tilt_deg(self) -> float:
+        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
+
+
 @dataclass(frozen=True)
-class TopDownCalibration:
+class TopDownCalibration(_CameraOverFloor):
     """The result: the updated rig, and what was found (raw pixels) for reports and overlays."""
 
     rig: Rig
@@ -76,14 +90,6 @@ class TopDownCalibration:
     notes: tuple[str, ...] = ()  # what the frame could not measure and the rig keeps as it was
     # what the frame measured, each with its one-sigma uncertainty (``topdown_frames``)
     measured: Mapping[str, Measured] = field(default_factory=dict)
-
-    @property
-    def camera_height_m(self) -> float:
-        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[0]
-
-    @property
-    def camera_tilt_deg(self) -> float:
-        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
 
 
 def calibrate_topdown(
@@ -109,7 +115,7 @@ def calibrate_topdown(
 
 
 @dataclass(frozen=True)
-class TopDownFrames:
+class TopDownFrames(_CameraOverFloor):
     """``calibrate_topdown_frames``'s result: the rig to write, the combined quantities with
     their sigmas, per frame (in the order given) its name, its measurement (None: refused)
     and whether it was used, and one-line notes (frames refused or left out, and why;
@@ -121,14 +127,6 @@ class TopDownFrames:
     frames: tuple[TopDownCalibration | None, ...]
     used: tuple[bool, ...]
     notes: tuple[str, ...]
-
-    @property
-    def camera_height_m(self) -> float:
-        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[0]
-
-    @property
-    def camera_tilt_deg(self) -> float:
-        return camera_over_floor(self.rig.require_topdown().H_robot_normalized)[1]
 
 
 def calibrate_topdown_frames(
