@@ -1,7 +1,7 @@
 """One running run: the reader and worker threads around a source and a localizer.
 
-Data flow: source -> (live sources: reader thread -> ``LatestFrame`` mailbox that
-keeps only the newest frame and counts the ones it replaced) -> worker thread
+Data flow: source -> (live sources: reader thread -> ``FrameBacklog``, where a frame
+waits at most ``GG_LIVE_BACKLOG_S`` and the ones dropped are counted) -> worker thread
 (``localizer.localize``: by default in the run's own localizer process,
 server/localizer_process.py; never on the event loop) -> recorder
 (database, batched), broadcaster (typed live messages to WebSocket clients and listeners
@@ -43,36 +43,50 @@ log = logging.getLogger(__name__)
 MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
 MAX_LOCALIZER_DEATHS = 3  # a run whose localizer process dies this often fails
 
-__all__ = ["ActiveRun", "LatestFrame", "LocalizerLike", "finish_fields"]
+__all__ = ["ActiveRun", "FrameBacklog", "LocalizerLike", "finish_fields"]
 
 
 OverlayDrawer = Callable[[np.ndarray, FrameResult, Rig], np.ndarray]  # draw_overlay's signature
 
 
-class LatestFrame:
-    """A one-slot mailbox between a live source's reader thread and the worker: a new frame
-    replaces an unconsumed one (counted in ``dropped``), so memory and latency stay bounded."""
+class FrameBacklog:
+    """The frames between a live source's reader thread and the worker, oldest first.
 
-    def __init__(self) -> None:
+    A frame waits at most ``max_wait_s`` while a newer one is waiting too, and at most
+    ``max_frames`` wait at once; older ones are dropped (counted in ``dropped``), so memory
+    and latency stay bounded.  A short stall of the localizer (its first search, a marker
+    read, the machine busy for a moment) therefore loses no frame: it is caught up on, in
+    order, which also keeps tracking on consecutive frames.  Under a load the localizer
+    cannot keep up with, it takes the oldest frame younger than ``max_wait_s``, so the live
+    view lags by at most that much more.  ``max_wait_s`` 0 is a one-slot mailbox: always the
+    newest frame."""
+
+    def __init__(self, *, max_wait_s: float = 0.1, max_frames: int = 8) -> None:
+        if max_wait_s < 0 or max_frames < 1:
+            raise ValueError(
+                f"FrameBacklog: max_wait_s >= 0, max_frames >= 1, got {max_wait_s}, {max_frames}"
+            )
+        self.max_wait_s = max_wait_s
+        self.max_frames = max_frames
         self._cond = threading.Condition()
-        self._frame: SourceFrame | None = None
+        self._frames: deque[SourceFrame] = deque()
         self._closed = False
         self.error: BaseException | None = None
         self.dropped = 0
 
     def put(self, frame: SourceFrame) -> None:
         with self._cond:
-            if self._frame is not None:
+            self._frames.append(frame)
+            while len(self._frames) > self.max_frames:
+                self._frames.popleft()
                 self.dropped += 1
-            self._frame = frame
             self._cond.notify()
 
     def discard(self) -> None:
-        """Throw away an unconsumed frame (counted in ``dropped``)."""
+        """Throw away the waiting frames (counted in ``dropped``)."""
         with self._cond:
-            if self._frame is not None:
-                self.dropped += 1
-                self._frame = None
+            self.dropped += len(self._frames)
+            self._frames.clear()
 
     def close(self, error: BaseException | None = None) -> None:
         with self._cond:
@@ -81,12 +95,18 @@ class LatestFrame:
             self._cond.notify_all()
 
     def get(self) -> SourceFrame | None:
-        """The newest frame, waiting for one; None once closed and empty."""
+        """The oldest frame that has not waited too long, waiting for one; None once closed
+        and empty."""
         with self._cond:
-            while self._frame is None and not self._closed:
+            while not self._frames and not self._closed:
                 self._cond.wait()
-            frame, self._frame = self._frame, None
-            return frame
+            if not self._frames:
+                return None
+            stale = time.monotonic() - self.max_wait_s
+            while len(self._frames) > 1 and self._frames[0].arrived < stale:
+                self._frames.popleft()
+                self.dropped += 1
+            return self._frames.popleft()
 
 
 @dataclass
@@ -119,6 +139,7 @@ class ActiveRun:
         broadcaster: Broadcaster,
         keeper: FrameKeeper,
         on_end: Callable[[ActiveRun, RunStatus, str | None], None],
+        backlog_s: float = 0.1,
     ):
         self.run_id = run_id
         self.source = source
@@ -131,7 +152,7 @@ class ActiveRun:
         self.keeper = keeper
         self.on_end = on_end
         self.counters = RunCounters()
-        self.mailbox = LatestFrame() if source.live else None
+        self.backlog = FrameBacklog(max_wait_s=backlog_s) if source.live else None
         self.anchored_at_frame: int | None = None
         self._wrong_size_reported = False
         self._undecodable_reported = False
@@ -148,7 +169,7 @@ class ActiveRun:
     # --- control --------------------------------------------------------------------------------
 
     def start(self) -> None:
-        if self.mailbox is not None:
+        if self.backlog is not None:
             self._reader = threading.Thread(
                 target=self._read, name=f"gg-read-{self.run_id}", daemon=True
             )
@@ -162,8 +183,8 @@ class ActiveRun:
             self.source.close()
         except Exception:  # closing must not fail the stop
             log.exception("run %d: closing the source failed", self.run_id)
-        if self.mailbox is not None:
-            self.mailbox.close()
+        if self.backlog is not None:
+            self.backlog.close()
 
     def join(self, timeout: float | None = None) -> bool:
         """Wait for the worker to end (it reports the run's end itself); True if it did."""
@@ -186,27 +207,28 @@ class ActiveRun:
     # --- threads --------------------------------------------------------------------------------
 
     def _read(self) -> None:
-        assert self.mailbox is not None
+        assert self.backlog is not None
         try:
             for frame in self.source.frames():
-                self.localizer.prefetch(frame)  # (a frame left encoded: its decode starts now)
-                self.mailbox.put(frame)
+                # (a frame left encoded: its decode starts now)
+                self.localizer.prefetch(frame, wait_s=self.backlog.max_wait_s)
+                self.backlog.put(frame)
                 if self._stop.is_set():
                     break
         except BaseException as exc:
             log.exception("run %d: the source failed", self.run_id)
-            self.mailbox.close(exc)
+            self.backlog.close(exc)
             return
-        self.mailbox.close()
+        self.backlog.close()
 
     def _frames(self) -> Iterator[SourceFrame]:
-        if self.mailbox is None:
+        if self.backlog is None:
             yield from self.source.frames()
             return
-        while (frame := self.mailbox.get()) is not None:
+        while (frame := self.backlog.get()) is not None:
             yield frame
-        if self.mailbox.error is not None and not self._stop.is_set():
-            raise self.mailbox.error
+        if self.backlog.error is not None and not self._stop.is_set():
+            raise self.backlog.error
 
     def _work(self) -> None:
         status, error = RunStatus.FINISHED, None
@@ -232,8 +254,8 @@ class ActiveRun:
 
     def _discard_pending(self) -> None:
         """A stopped run takes no more frames: those already received count as dropped."""
-        if self.mailbox is not None:
-            self.mailbox.discard()
+        if self.backlog is not None:
+            self.backlog.discard()
         self.source.discard_pending()
 
     def _process(self, frame: SourceFrame) -> None:
@@ -380,7 +402,7 @@ class ActiveRun:
 
     @property
     def dropped(self) -> int:
-        return (self.mailbox.dropped if self.mailbox is not None else 0) + self.source.dropped
+        return (self.backlog.dropped if self.backlog is not None else 0) + self.source.dropped
 
     def counts(self) -> dict[str, int]:
         c = self.counters

@@ -46,6 +46,7 @@ import pickle
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import replace
 from multiprocessing.connection import Connection
@@ -109,7 +110,7 @@ class FrameLocalizer(Protocol):
 
     def localize(self, frame: SourceFrame) -> FrameResult: ...
 
-    def prefetch(self, frame: SourceFrame) -> None: ...
+    def prefetch(self, frame: SourceFrame, *, wait_s: float = 0.0) -> None: ...
 
     def reset(self) -> None: ...
 
@@ -136,7 +137,7 @@ class InProcessLocalizer:
             localizer_input(frame, self.localizer), t=frame.t, frame=frame.index
         )
 
-    def prefetch(self, frame: SourceFrame) -> None:
+    def prefetch(self, frame: SourceFrame, *, wait_s: float = 0.0) -> None:
         pass  # (decoded when localized, in the caller's thread)
 
     def reset(self) -> None:
@@ -282,19 +283,21 @@ class LocalizerProcess:
             raise payload
         return payload
 
-    def prefetch(self, frame: SourceFrame) -> None:
+    def prefetch(self, frame: SourceFrame, *, wait_s: float = 0.0) -> None:
         """Start decoding ``frame`` (left encoded) in the child now, on a thread of its own, so
-        that its decode overlaps the localization of the frame before it; ``localize(frame)``
+        that its decode overlaps the localization of the frames before it; ``localize(frame)``
         then takes the decoded frame instead of decoding it.  Call it as the frame arrives (the
-        run's reader thread); a frame the child has no time for (a newer one came) is decoded
-        when localized, as without this.  Frames with pixels need no decode: nothing is sent."""
+        run's reader thread), in order; ``wait_s``: how long the frame may wait for the
+        localizer while newer ones wait (the run's backlog; later it is dropped, so it is not
+        decoded either).  A frame the child had no time for is decoded when localized, as
+        without this.  Frames with pixels need no decode: nothing is sent."""
         if not frame.left_encoded or not self._ready:
             return
         with self._ahead_lock:
             if self._ahead is None:
                 return
             with contextlib.suppress(OSError, ValueError):  # a dead child: localize says so
-                self._ahead.send((frame.index, frame.encoded))
+                self._ahead.send((frame.index, frame.arrived + wait_s, frame.encoded))
 
     def _frame_message(self, frame: SourceFrame) -> tuple:
         image = frame.image
@@ -370,33 +373,62 @@ def describe_exit(code: int | None) -> str:
 
 class _DecodedAhead:
     """The child's frames decoded ahead (``LocalizerProcess.prefetch``): a thread reads the
-    ahead pipe and decodes the newest frame waiting there (older waiting ones are skipped:
-    their frames were dropped, or they are decoded when localized); ``take(index)`` waits for
-    that frame's decode if it was started.  The whole frame is decoded (the region the
-    localizer will ask for is its main thread's state); its pixels are those of any region
-    decode (``groundgazer.jpeg``)."""
+    ahead pipe as frames arrive and decodes them in order, as the run's backlog hands them
+    to the localizer (``server.active_run.FrameBacklog``), at most ``KEEP`` ahead of the one
+    localized.  It skips what the backlog will have dropped by the time the localizer gets to
+    it (a frame past its wait by then, while a newer one waits; the localizer's time per frame
+    is followed as it goes), all but the newest ``WAITING``, and frames the localizer has
+    passed, so that a localizer that cannot keep up spends no decode on a frame it drops.
+    ``take(index)`` waits for that frame's decode if it was started, ``finished()`` says the
+    frame is done.  The whole frame is
+    decoded (the region the localizer will ask for is its main thread's state); its pixels
+    are those of any region decode (``groundgazer.jpeg``)."""
 
-    KEEP = 3  # decoded frames held at once (a few times 7 MB)
+    KEEP = 2  # decoded frames held at once (7 MB each)
+    WAITING = 8  # encoded frames held (the backlog's max_frames)
+    POLL_S = 0.02  # how often a thread with frames waiting but no room looks for new ones
 
     def __init__(self, conn: Connection, *, takes_regions: bool):
         self._conn = conn
         self._takes_regions = takes_regions  # a DecodedRegion, or (the tests' fakes) an array
         self._cond = threading.Condition()
         self._frames: dict[int, tuple[bool, Any]] = {}  # index -> (done, decoded or None)
+        self._taken = -1  # the last frame index localized
+        self._started = 0.0  # time.monotonic() when the localizer took it
+        self._busy = False
+        self._frame_s = 0.0  # the localizer's time per frame, smoothed
         threading.Thread(target=self._run, name="gg-decode-ahead", daemon=True).start()
 
+    def _room(self) -> bool:
+        with self._cond:
+            return len(self._frames) < self.KEEP
+
     def _run(self) -> None:
+        waiting: deque[tuple[int, float, bytes]] = deque()  # (index, wait until, bytes)
         while True:
-            try:
-                index, data = self._conn.recv()
-                while self._conn.poll(0):  # only the newest is worth decoding now
-                    index, data = self._conn.recv()
+            try:  # read what arrived; block only when there is nothing to decode
+                if not waiting:
+                    waiting.append(self._conn.recv())
+                elif not self._room():
+                    self._conn.poll(self.POLL_S)
+                while self._conn.poll(0):
+                    waiting.append(self._conn.recv())
             except (EOFError, OSError):
                 return
+            while len(waiting) > self.WAITING:
+                waiting.popleft()
             with self._cond:
+                # when the localizer takes the next frame decoded here
+                free = self._started + self._frame_s if self._busy else time.monotonic()
+                taken_at = free + self._frame_s * len(self._frames)
+                while waiting and (
+                    waiting[0][0] <= self._taken or (len(waiting) > 1 and waiting[0][1] < taken_at)
+                ):
+                    waiting.popleft()
+                if not waiting or len(self._frames) >= self.KEEP:
+                    continue
+                index, _, data = waiting.popleft()
                 self._frames[index] = (False, None)
-                while len(self._frames) > self.KEEP:
-                    self._frames.pop(next(iter(self._frames)))
             decoded: Any
             try:
                 frame = SourceFrame(index, 0.0, None, encoded=data)
@@ -412,12 +444,22 @@ class _DecodedAhead:
     def take(self, index: int) -> Any:
         """Frame ``index`` decoded (None: it does not decode), or ``_NOT_DECODED``."""
         with self._cond:
+            self._taken = max(self._taken, index)
+            self._started, self._busy = time.monotonic(), True
             while index in self._frames and not self._frames[index][0]:
                 self._cond.wait()
             entry = self._frames.pop(index, None)
             for older in [k for k in self._frames if k < index]:
                 del self._frames[older]  # frames before this one will not be localized
         return _NOT_DECODED if entry is None else entry[1]
+
+    def finished(self) -> None:
+        """The frame last taken is localized."""
+        with self._cond:
+            if self._busy:
+                spent = time.monotonic() - self._started
+                self._frame_s = spent if not self._frame_s else 0.8 * self._frame_s + 0.2 * spent
+            self._busy = False
 
 
 _NOT_DECODED = object()
@@ -464,6 +506,8 @@ def _child_main(
             else:
                 image = payload
             result = localizer.process(image, t=t, frame=index)
+            if kind == "encoded":
+                ahead.finished()
             del image
             reply: tuple[str, Any] = ("result", _lean(result))
         except Exception as exc:

@@ -239,6 +239,7 @@ class RunManager:
             broadcaster=self.broadcaster,
             keeper=keeper,
             on_end=self._on_run_end,
+            backlog_s=self.settings.live_backlog_s,
         )
         source.on_event = active.source_event  # (sources without events never call it)
         with self._lock:

@@ -69,6 +69,9 @@ class Settings(BaseSettings):
     live_jpeg_width: int = Field(
         default=960, ge=64
     )  # live.jpg is downscaled to this width (0 = full size)
+    live_backlog_s: float = Field(
+        default=0.1, ge=0, le=5
+    )  # a live frame waits at most this long for the localizer (0: only the newest waits)
     ws_queue_size: int = Field(
         default=256, ge=1
     )  # per WebSocket client; a slow client drops its oldest
