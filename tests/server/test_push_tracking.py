@@ -124,3 +124,95 @@ def test_a_slow_localizer_that_drops_pushed_frames_never_stores_a_wrong_square(
             assert 0 <= pose["x_m"] <= width and 0 <= pose["y_m"] <= height, pose
             good += 1
     assert confident >= 0.7 * len(poses), (confident, len(poses), stopped)
+
+
+def test_a_localizer_killed_mid_drive_leaves_every_stored_pose_right(tmp_path) -> None:
+    # kill -9 of the run's real localizer process mid-drive: the new process starts a new
+    # relative segment.  The floor map lists only the markers seen in frames 0-16 and 44-60,
+    # so the new segment (frames 26-43) stays relative until frame 44's marker anchors it and
+    # the server revises its stored poses.  That moves the new segment's poses alone: the poses
+    # stored before the kill stay as they were, and every pose that claims a square, before and
+    # after, is within 2 mm of the truth and on the floor.
+    import os
+    import signal
+
+    sim, frames = drive()
+    listed = {"GG:9,4", "GG:9,6", "GG:11,4", "GG:11,6", "GG:17,8", "GG:17,10", "GG:19,6", "GG:19,8"}
+    floor = replace(sim.floor, markers=tuple(m for m in sim.floor.markers if m.payload in listed))
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    save_rig(sim.rig, inputs / "rig.yaml")
+    save_floor(floor, inputs / "floor.yaml")
+    settings = Settings(
+        data_dir=tmp_path / "data",
+        viser_enabled=False,
+        pose_flush_interval_s=0.05,
+        allowed_roots=[tmp_path],
+    )
+    kill_after, anchors_again = 25, 44
+    with TestClient(create_app(settings)) as client:  # the real localizer, in its own process
+        run = client.post(
+            "/api/runs",
+            json={
+                "source": "push",
+                "rig": str(inputs / "rig.yaml"),
+                "floor": str(inputs / "floor.yaml"),
+            },
+        )
+        assert run.status_code == 201, run.text
+        run_id = run.json()["id"]
+
+        def push(k: int) -> None:
+            response = client.post(
+                f"/api/push/{run_id}/frames",
+                content=frames[k],
+                params={"t": round(k / sim.fps, 6)},
+            )
+            assert response.status_code == 202, response.text
+            time.sleep(1.0 / sim.fps)
+
+        def handled() -> int:
+            run = client.get(f"/api/runs/{run_id}").json()
+            return run["frames"] + run["dropped"]
+
+        def stored() -> list[dict]:
+            return client.get(f"/api/runs/{run_id}/poses", params={"limit": 1000}).json()["data"]
+
+        for k in range(kill_after):
+            push(k)
+        wait_until(lambda: handled() >= kill_after, timeout_s=60, what="frames 0-24 handled")
+        wait_until(lambda: len(stored()) >= client.get(f"/api/runs/{run_id}").json()["frames"])
+        before = stored()
+        active = client.app.state.manager.active(run_id)  # type: ignore[attr-defined]
+        os.kill(active.localizer.pid, signal.SIGKILL)
+        relative_seen = []
+        for k in range(kill_after, FRAMES):
+            push(k)
+            if k == anchors_again - 1:  # what the new segment stored before its marker
+                wait_until(lambda: handled() >= anchors_again, timeout_s=60, what="frame 43")
+                relative_seen = [p for p in stored() if kill_after < p["frame"] < anchors_again]
+        wait_until(lambda: handled() >= FRAMES, timeout_s=90, what="every frame handled")
+        client.post(f"/api/runs/{run_id}/stop")
+        died = [
+            e
+            for e in client.get(f"/api/runs/{run_id}/events").json()["data"]
+            if e["kind"] == "localizer_died"
+        ]
+        poses = stored()
+    assert len(died) == 1, died
+    assert sum(p["anchored"] for p in before) >= 0.9 * len(before), before
+    assert relative_seen and not any(p["anchored"] for p in relative_seen), relative_seen
+    by_frame = {p["frame"]: p for p in poses}
+    for old in before:  # the new segment's anchoring did not move what came before it
+        assert by_frame[old["frame"]] == old
+    revised = [by_frame[p["frame"]] for p in relative_seen if p["x_m"] is not None]
+    assert revised and all(p["anchored"] for p in revised), revised
+    width, height = sim.floor.size_m
+    for pose in poses:
+        if pose["x_m"] is None or not pose["anchored"]:
+            continue
+        if pose["status"] in ("measured", "tracked"):
+            truth = sim.truth(pose["frame"])
+            error_mm = float(np.hypot(pose["x_m"] - truth.x_m, pose["y_m"] - truth.y_m) * 1000)
+            assert error_mm < 2.0, (pose, error_mm)
+            assert 0 <= pose["x_m"] <= width and 0 <= pose["y_m"] <= height, pose
