@@ -216,6 +216,9 @@ def cpu_per_frame(count: int) -> dict[str, float]:
 
 
 def main() -> None:
+    from groundgazer.tuning import tune_process
+
+    tune_process()  # as the command line runs (one BLAS thread, buffers reused)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--cpu-frames", type=int, default=8)

@@ -45,6 +45,7 @@ from groundgazer.floor import load_floor  # noqa: E402
 from groundgazer.jpeg import PixelBox, decode_jpeg, decode_jpeg_region  # noqa: E402
 from groundgazer.localize import Localizer  # noqa: E402
 from groundgazer.rig import load_rig  # noqa: E402
+from groundgazer.tuning import tune_process  # noqa: E402
 
 STAGES = ("lattice", "corners", "crosshair", "identity", "markers", "total")
 
@@ -111,6 +112,7 @@ def run_preset(folder: Path, *, frames: int, quality: int) -> dict[str, object]:
 
 
 def main() -> None:
+    tune_process()  # as the command line runs (one BLAS thread, buffers reused)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", default="paper,hard")
     parser.add_argument("--frames", type=int, default=40)

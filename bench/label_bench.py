@@ -50,6 +50,7 @@ from groundgazer.camera import CameraModel  # noqa: E402
 from groundgazer.geometry import wrap_deg  # noqa: E402
 from groundgazer.sim import Simulator, preset  # noqa: E402
 from groundgazer.sim.presets import SimConfig, with_overrides  # noqa: E402
+from groundgazer.tuning import tune_process  # noqa: E402
 from labeler import label_jacobian, label_pose  # noqa: E402
 from labeler.label import propagate_uncertainty  # noqa: E402
 from labeler.refine import POINT_KIND, refine_corner, refine_point  # noqa: E402
@@ -403,6 +404,7 @@ def real_photos(*, repeats: int, sigma: float, seed: int) -> tuple[str, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    tune_process()  # as the command line runs (one BLAS thread, buffers reused)
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=3)

@@ -41,6 +41,7 @@ from groundgazer.localize.regions import square_window  # noqa: E402
 from groundgazer.markers.aruco import aruco_dictionary  # noqa: E402
 from groundgazer.metrics import error_table  # noqa: E402
 from groundgazer.sim import Simulator, preset  # noqa: E402
+from groundgazer.tuning import tune_process  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -153,6 +154,7 @@ def _accuracy(floor: FloorMap, *, frames: int, seed: int, title: str) -> str:
 
 
 def main() -> None:
+    tune_process()  # as the command line runs (one BLAS thread, buffers reused)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--frames", type=int, default=12, help="frames per floor for the timing table"

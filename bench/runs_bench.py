@@ -96,6 +96,9 @@ def robot(
 
 
 def main() -> None:
+    from groundgazer.tuning import tune_process
+
+    tune_process()  # as the command line runs (one BLAS thread, buffers reused)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", required=False)
     parser.add_argument("--rig")

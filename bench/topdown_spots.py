@@ -40,6 +40,7 @@ from groundgazer.errors import CalibrationError
 from groundgazer.localize import Localizer
 from groundgazer.rig import Rig
 from groundgazer.sim import Simulator, StandStill, pinhole_rig, preset
+from groundgazer.tuning import tune_process
 
 RIGS: dict[str, dict] = {
     "fisheye": {},
@@ -131,6 +132,7 @@ def drive(lens: str, overrides: dict, rigs: dict[str, Rig], frames: int) -> None
 
 
 def main() -> None:
+    tune_process()  # as the command line runs (one BLAS thread, buffers reused)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--spots", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)

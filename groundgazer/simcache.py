@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import cv2
 
 from groundgazer.errors import SourceError
+from groundgazer.tuning import tune_process
 
 if TYPE_CHECKING:
     from groundgazer.sim import SimConfig, Simulator
@@ -206,6 +207,7 @@ def _start_worker(cfg: SimConfig, seed: int, frames: int, draft: bool, niceness:
     if niceness:
         os.nice(niceness)
     cv2.setNumThreads(1)  # one core: the other is the localizer's
+    tune_process()
     _worker_simulator = Simulator(draft_config(cfg) if draft else cfg, seed=seed, frames=frames)
 
 

@@ -59,6 +59,7 @@ from groundgazer.jpeg import DecodedRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.rig import Rig
 from groundgazer.sources import SourceFrame, decode_image
+from groundgazer.tuning import tune_process
 
 log = logging.getLogger(__name__)
 
@@ -475,6 +476,7 @@ def _child_main(
     """The localizer process: unpickle, say ready, then answer frames until the pipe ends."""
     # Ctrl+C in a terminal reaches the whole process group: the server ends its children itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    tune_process()  # one BLAS thread, frame buffers reused (groundgazer/tuning.py)
     try:
         ring = [SharedMemory(name=name) for name in ring_names]
         localizer = pickle.loads(blueprint)

@@ -15,6 +15,7 @@ from typing import NoReturn
 
 import pytest
 
+from groundgazer.tuning import tune_process
 from tests.postgres import ThrowawayPostgres
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -26,6 +27,7 @@ TEST_CONTROLS = ("GG_UPDATE_GOLDEN", "GG_FUZZ_SEED", "GG_FUZZ_EXAMPLES")
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    tune_process()  # as the command line and the server's processes run
     for name in [name for name in os.environ if name.startswith("GG_")]:
         if name not in TEST_CONTROLS:
             del os.environ[name]

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 from groundgazer import __version__
 from groundgazer.errors import GroundGazerError
+from groundgazer.tuning import tune_process
 
 # Order is the order of ``groundgazer --help``.
 COMMAND_MODULES = (
@@ -57,6 +58,7 @@ def command_named(argv: Sequence[str]) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    tune_process()
     # Only the command that runs is registered: the others' imports (matplotlib for the
     # floor's sheets, the overlays of check) cost seconds a demo's first frames should have.
     command = command_named(argv)

@@ -22,6 +22,7 @@ from groundgazer.poses import Pose, PoseStatus, write_poses_csv, write_poses_tum
 from groundgazer.readahead import read_ahead
 from groundgazer.rig import Rig, load_rig
 from groundgazer.sources import FrameSource, ImageFolderSource, VideoFileSource
+from groundgazer.tuning import tune_process
 
 log = logging.getLogger(__name__)
 
@@ -216,7 +217,9 @@ def _run_several(args: argparse.Namespace, rig: Rig, floor: FloorMap) -> int:
     failed = 0
     # spawn, not fork: a forked copy of a process with threads (tqdm's, OpenCV's) can hang
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    with ProcessPoolExecutor(
+        max_workers=jobs, mp_context=context, initializer=tune_process
+    ) as pool:
         futures: dict[Future[str], Drive] = {
             pool.submit(
                 localize_drive,
