@@ -1,7 +1,7 @@
 """Live-path benchmark: simulated robots push JPEG frames at camera rate; per frame, the time
 from the start of its push request to its pose message on a WebSocket client.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/live_bench.py [--robots 1,2,4] [--fps 30]
+    .venv/bin/python bench/live_bench.py [--robots 1,2,4] [--fps 30]
         [--seconds 20] [--frames 150] [--json OUT.json] [--database-url URL]
 
 1. Frames: the simulator's ``paper`` preset (seed ``--seed``), ``--frames`` full-size frames
