@@ -33,7 +33,12 @@ from groundgazer.sources import FrameSource, SourceFrame, decode_image
 from server.keeper import FrameKeeper
 from server.latency import LatencyWindow
 from server.live import Broadcaster
-from server.localizer_process import FrameLocalizer, LocalizerDied, LocalizerLike
+from server.localizer_process import (
+    BACKLOG_FRAMES,
+    FrameLocalizer,
+    LocalizerDied,
+    LocalizerLike,
+)
 from server.messages import EventMessage, PoseMessage, ReanchorMessage
 from server.models import LiveStats, RunStatus, utc_now
 from server.recorder import Recorder
@@ -61,7 +66,7 @@ class FrameBacklog:
     view lags by at most that much more.  ``max_wait_s`` 0 is a one-slot mailbox: always the
     newest frame."""
 
-    def __init__(self, *, max_wait_s: float = 0.1, max_frames: int = 8) -> None:
+    def __init__(self, *, max_wait_s: float = 0.1, max_frames: int = BACKLOG_FRAMES) -> None:
         if max_wait_s < 0 or max_frames < 1:
             raise ValueError(
                 f"FrameBacklog: max_wait_s >= 0, max_frames >= 1, got {max_wait_s}, {max_frames}"

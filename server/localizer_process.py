@@ -66,6 +66,7 @@ log = logging.getLogger(__name__)
 POLL_S = 0.1  # how often a waiting worker checks that its child is alive
 START_TIMEOUT_S = 120.0  # spawn + imports + building the localizer, on a very loaded machine
 RING_SIZE = 2  # shared-memory frame buffers per run
+BACKLOG_FRAMES = 8  # frames of a live run that may wait for its localizer (active_run.FrameBacklog)
 # What the fork server imports once, so that no run's process pays for it
 PRELOAD = ["groundgazer.localize", "groundgazer.sources", "server.localizer_process"]
 _CONTEXT = multiprocessing.get_context("forkserver")
@@ -386,7 +387,7 @@ class _DecodedAhead:
     are those of any region decode (``groundgazer.jpeg``)."""
 
     KEEP = 2  # decoded frames held at once (7 MB each)
-    WAITING = 8  # encoded frames held (the backlog's max_frames)
+    WAITING = BACKLOG_FRAMES  # encoded frames held, as many as the run's backlog
     POLL_S = 0.02  # how often a thread with frames waiting but no room looks for new ones
 
     def __init__(self, conn: Connection, *, takes_regions: bool):
