@@ -382,9 +382,8 @@ class _DecodedAhead:
     is followed as it goes), all but the newest ``WAITING``, and frames the localizer has
     passed, so that a localizer that cannot keep up spends no decode on a frame it drops.
     ``take(index)`` waits for that frame's decode if it was started, ``finished()`` says the
-    frame is done.  The whole frame is
-    decoded (the region the localizer will ask for is its main thread's state); its pixels
-    are those of any region decode (``groundgazer.jpeg``)."""
+    frame is done.  The whole frame is decoded (the region the localizer will ask for is its
+    main thread's state); its pixels are those of any region decode (``groundgazer.jpeg``)."""
 
     KEEP = 2  # decoded frames held at once (7 MB each)
     WAITING = BACKLOG_FRAMES  # encoded frames held, as many as the run's backlog
