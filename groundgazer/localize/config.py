@@ -72,6 +72,9 @@ class LocalizerConfig:
     sigma_floor_m: float = 0.000008
     sigma_floor_deg: float = 0.002
     sigma_virtual_m: float = 0.0001  # crosshair from the vibration model / a fixed pixel
+    # an uneven floor seen by the corners of recent frames this close counts for this frame too
+    # (its corners may miss it: uncertainty.SurfaceMemory); 0 turns that off
+    surface_reach_m: float = 0.1
 
     def __post_init__(self) -> None:
         if self.heading_source not in HEADING_SOURCES:
@@ -92,3 +95,5 @@ class LocalizerConfig:
             )
         if self.marker_every < 1:
             raise ValueError(f"marker_every: expected >= 1, got {self.marker_every}")
+        if not self.surface_reach_m >= 0:
+            raise ValueError(f"surface_reach_m: expected >= 0, got {self.surface_reach_m}")

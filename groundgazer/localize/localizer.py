@@ -44,6 +44,7 @@ from groundgazer.localize.motion import MotionLimits
 from groundgazer.localize.regions import OutsideRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.localize.tracking import Tracker
+from groundgazer.localize.uncertainty import SurfaceMemory, surface_covariance
 from groundgazer.poses import Pose, PoseReason, PoseStatus, rounded_time
 from groundgazer.rig import Rig
 
@@ -55,6 +56,7 @@ SIGMA_MM_DECIMALS, SIGMA_DEG_DECIMALS = 4, 5  # 0.1 um, 0.01 millidegree: no flo
 # from its corner and the quadrant test points 0.21 squares; a region decode adds this much
 # around the windows (a patch beyond it makes the frame decode whole, never read stale pixels)
 CORNER_MARGIN_PX = 64
+SURFACE_FRAMES = 20  # measured frames an uneven floor seen nearby is remembered for
 
 
 class Localizer:
@@ -81,6 +83,7 @@ class Localizer:
         )
         self._poses: list[Pose] = []
         self._pose_segments: list[int] = []
+        self._surface = SurfaceMemory(reach_m=self.config.surface_reach_m, frames=SURFACE_FRAMES)
         self._recent_px: deque[np.ndarray] = deque(maxlen=self.config.recent_crosshair_frames)
         self._warned_size = False
         self._last_t: float | None = None
@@ -238,6 +241,12 @@ class Localizer:
             - (timings.get("whole_decode", 0.0) - decoded_before)
         )
         x, y = placed.xy_m
+        extra2 = self._surface.extra(
+            (self.tracker.segment_index, placed.anchored), placed.xy_m, m.surface_excess2
+        )
+        if extra2 > 0:  # recent frames nearby saw a less even floor than this one's corners
+            assert m.heading_chessboard_deg is not None
+            cov = cov + surface_covariance(extra2, m.heading_chessboard_deg)
         R = placed.alignment.rotation
         cov_world_mm2 = R @ cov @ R.T * (1000 * s) ** 2
         pose = Pose(

@@ -22,10 +22,13 @@ simulator's drives (paper, hard, real, real-layout, 200 frames each, and the
 real preset's faults one at a time) so that |error| <= 2 sigma holds for 92-98 %
 of frames on each (docs/localizer.md, "Uncertainty").  What one frame cannot see (print and
 calibration limits, small biases) is ``LocalizerConfig.sigma_floor_m`` /
-``sigma_floor_deg``, added in quadrature.
+``sigma_floor_deg``, added in quadrature.  A frame whose corners miss an unevenness its
+neighbours saw keeps theirs (``SurfaceMemory``, kept by the localizer).
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
@@ -54,16 +57,17 @@ def homography_uncertainty(
     point_lattice: np.ndarray,
     *,
     forward_lattice_deg: float,
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, float]:
     """(2x2 covariance of ``point_lattice`` mapped through the fit, squares^2; one-sigma
-    error of the local grid direction, rad), from the inlier corners' residuals.
+    error of the local grid direction, rad; the floor's unevenness the corners saw, squares^2
+    at the crosshair, part of the covariance), from the inlier corners' residuals.
     ``forward_lattice_deg``: the robot's forward direction in the lattice (the camera looks
     along it, so an uneven floor moves the crosshair along it)."""
     lattice = np.asarray(corners.lattice, dtype=np.float64)
     n = len(lattice)
     dof = 2 * n - 8
     if n < 5 or dof <= 0:
-        return np.eye(2) * 1e-4, 1e-2
+        return np.eye(2) * 1e-4, 1e-2, 0.0
     # per-coordinate pixel noise from the RMS of the 2-D residuals, corrected for the 8 parameters
     sigma_px2 = n * homography.residual_px**2 / dof
     point = np.asarray(point_lattice, dtype=np.float64).reshape(2)
@@ -73,13 +77,13 @@ def homography_uncertainty(
     )
     J = np.column_stack([probe[1] - probe[0], probe[2] - probe[0]]) / 1e-3  # px per square
     if not np.isfinite(J).all() or abs(np.linalg.det(J)) < 1e-9:
-        return np.eye(2) * 1e-4, 1e-2
+        return np.eye(2) * 1e-4, 1e-2, 0.0
     J_inv = np.linalg.inv(J)
     noise = sigma_px2 * (J_inv @ J_inv.T)  # per-corner noise in squares^2 near the crosshair
     centred = lattice - lattice.mean(axis=0)
     S = centred.T @ centred
     if abs(np.linalg.det(S)) < 1e-9:
-        return np.eye(2) * 1e-4, 1e-2
+        return np.eye(2) * 1e-4, 1e-2, 0.0
     S_inv = np.linalg.inv(S)
     d = point - lattice.mean(axis=0)
     leverage = 1.0 / n + float(d @ S_inv @ d)
@@ -88,18 +92,54 @@ def homography_uncertainty(
     scalar = 0.5 * float(np.trace(noise))
     sigma_rot = float(np.sqrt(ROTATION_FACTOR * scalar * (S_inv[0, 0] + S_inv[1, 1]) / 4.0))
     excess_px2 = max(0.0, homography.residual_px**2 - CORNER_NOISE_PX**2)
-    if excess_px2 > 0:  # not a plane: shared by neighbouring points, added whole
-        excess2 = excess_px2 * 0.5 * float(np.trace(J_inv @ J_inv.T))  # squares^2
-        a = np.deg2rad(forward_lattice_deg)
-        forward = np.array([np.cos(a), np.sin(a)])
-        sideways = np.array([-forward[1], forward[0]])
-        cov = cov + excess2 * (
-            SURFACE_FORWARD**2 * np.outer(forward, forward)
-            + SURFACE_SIDEWAYS**2 * np.outer(sideways, sideways)
-        )
+    excess2 = excess_px2 * 0.5 * float(np.trace(J_inv @ J_inv.T))  # squares^2
+    if excess2 > 0:  # not a plane: shared by neighbouring points, added whole
+        cov = cov + surface_covariance(excess2, forward_lattice_deg)
         lever2 = float(np.trace(S)) / n  # mean squared distance of the corners (squares^2)
         sigma_rot = float(np.hypot(sigma_rot, SURFACE_TURN * np.sqrt(excess2 / lever2)))
-    return cov, sigma_rot
+    return cov, sigma_rot, excess2
+
+
+def surface_covariance(excess2: float, forward_lattice_deg: float) -> np.ndarray:
+    """2x2 covariance (squares^2) of the crosshair on a floor uneven by ``excess2`` (squares^2,
+    as ``homography_uncertainty`` measures it): mostly along the robot's forward direction."""
+    a = np.deg2rad(forward_lattice_deg)
+    forward = np.array([np.cos(a), np.sin(a)])
+    sideways = np.array([-forward[1], forward[0]])
+    return excess2 * (
+        SURFACE_FORWARD**2 * np.outer(forward, forward)
+        + SURFACE_SIDEWAYS**2 * np.outer(sideways, sideways)
+    )
+
+
+class SurfaceMemory:
+    """The floor's unevenness recently seen near the crosshair, for the frames that cannot see it.
+
+    A wavy mat is as wavy whether or not this frame's corners show it: glare, shadow or a
+    marker sheet takes the corners that would (``real`` frame 165: seven corners left, a fit
+    residual of 0.43 px against 0.85-0.97 px on the frames before, 1.9 mm off at a sigma of
+    0.24 / 0.48 mm).  So a measured frame's surface term is at least the largest its recent
+    neighbours measured within ``reach_m`` of its position (the mat's waves are 0.3-0.6 m
+    long), over the last ``frames``; positions are compared within one frame of reference
+    (tracking segment) only.  It raises the reported sigma, never moves the pose.
+    """
+
+    def __init__(self, *, reach_m: float, frames: int):
+        self.reach_m = reach_m
+        self._seen: deque[tuple[float, float, float]] = deque(maxlen=frames)  # x, y, excess2
+        self._frame_of_reference: object = None
+
+    def extra(self, frame_of_reference: object, xy_m: np.ndarray, excess2: float) -> float:
+        """How much larger (squares^2) the unevenness seen near ``xy_m`` was than this frame's
+        ``excess2``; the frame is then remembered."""
+        if frame_of_reference != self._frame_of_reference:
+            self._seen.clear()
+            self._frame_of_reference = frame_of_reference
+        x, y = float(xy_m[0]), float(xy_m[1])
+        reach2 = self.reach_m**2
+        near = [e for px, py, e in self._seen if (px - x) ** 2 + (py - y) ** 2 <= reach2]
+        self._seen.append((x, y, excess2))
+        return max(0.0, max(near, default=0.0) - excess2)
 
 
 def crosshair_covariance(fit: CrosshairFit, *, lopsided_bias: float = 0.0) -> np.ndarray:
