@@ -44,7 +44,7 @@ from groundgazer.localize.motion import MotionLimits
 from groundgazer.localize.regions import OutsideRegion
 from groundgazer.localize.result import FrameResult
 from groundgazer.localize.tracking import Tracker
-from groundgazer.localize.uncertainty import SurfaceMemory, surface_covariance
+from groundgazer.localize.uncertainty import SurfaceMemory
 from groundgazer.poses import Pose, PoseReason, PoseStatus, rounded_time
 from groundgazer.rig import Rig
 
@@ -242,11 +242,12 @@ class Localizer:
         )
         x, y = placed.xy_m
         extra2 = self._surface.extra(
-            (self.tracker.segment_index, placed.anchored), placed.xy_m, m.surface_excess2
+            (self.tracker.segment_index, placed.anchored), placed.xy_m, m.surface.excess2
         )
         if extra2 > 0:  # recent frames nearby saw a less even floor than this one's corners
-            assert m.heading_chessboard_deg is not None
-            cov = cov + surface_covariance(extra2, m.heading_chessboard_deg)
+            cov = cov + m.surface.covariance(extra2)
+            if self.config.heading_source == "chessboard":
+                sigma_deg = float(np.hypot(sigma_deg, np.rad2deg(m.surface.turn_rad(extra2))))
         R = placed.alignment.rotation
         cov_world_mm2 = R @ cov @ R.T * (1000 * s) ** 2
         pose = Pose(

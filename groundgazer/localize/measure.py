@@ -44,6 +44,7 @@ from groundgazer.localize.regions import (
     stack_windows,
 )
 from groundgazer.localize.uncertainty import (
+    Surface,
     crosshair_covariance,
     fuse,
     homography_uncertainty,
@@ -172,8 +173,8 @@ class FrameMeasurement:
     ``sigma_heading_deg`` of the heading, from the measurement (``uncertainty.py``).
     ``failure``: why nothing was measured (``FAILURES``), "" when measured.
     ``marker_mask``: marker sheets masked in the lattice window (None: none seen).
-    ``surface_excess2``: how uneven the floor looked to the corners (squares^2 at the
-    crosshair, ``uncertainty.homography_uncertainty``; 0: a plane), part of ``cov_lattice``.
+    ``surface``: how uneven the floor looked to the corners (``uncertainty.Surface``), part of
+    ``cov_lattice`` and of the chessboard heading's sigma.
     """
 
     lattice: LatticeEstimate | None = None
@@ -188,7 +189,7 @@ class FrameMeasurement:
     origin_dark: bool | None = None
     cov_lattice: np.ndarray | None = None
     sigma_heading_deg: float | None = None
-    surface_excess2: float = 0.0
+    surface: Surface = Surface.PLANE
     failure: PoseReason = PoseReason.NONE
     marker_mask: MarkerMask | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
@@ -304,9 +305,9 @@ def measure_frame(
     use_laser_heading = config.heading_source == "laser" and fit is not None
     heading = heading_laser if use_laser_heading else heading_chessboard
     cov = sigma_heading = None
-    surface_excess2 = 0.0
+    surface = Surface.PLANE
     if centre is not None:
-        cov, sigma_heading, surface_excess2 = _uncertainty(
+        cov, sigma_heading, surface = _uncertainty(
             corners,
             homography,
             rig,
@@ -332,7 +333,7 @@ def measure_frame(
         origin_dark=origin_dark,
         cov_lattice=cov,
         sigma_heading_deg=sigma_heading,
-        surface_excess2=surface_excess2,
+        surface=surface,
         failure=PoseReason.NONE if centre is not None else NO_LASER,
         marker_mask=sheets,
         timings_ms=timings,
@@ -351,12 +352,12 @@ def _uncertainty(
     square_m: float,
     laser_heading: bool,
     forward_lattice_deg: float,
-) -> tuple[np.ndarray, float, float]:
+) -> tuple[np.ndarray, float, Surface]:
     """One-sigma covariance of the crosshair (squares^2) and of the heading (deg), and the
-    floor's unevenness in the covariance (squares^2, ``homography_uncertainty``);
+    floor's unevenness they hold (``homography_uncertainty``);
     ``cov_point``: that of the crosshair's point before the homography (None: a crosshair
     from the vibration model, recent pixels or a virtual one)."""
-    cov_h, sigma_rot, surface_excess2 = homography_uncertainty(
+    cov_h, sigma_rot, surface = homography_uncertainty(
         corners, homography, rig.camera, centre, forward_lattice_deg=forward_lattice_deg
     )
     if cov_point is None:
@@ -366,7 +367,7 @@ def _uncertainty(
         heading = laser_heading_sigma_deg(fit)
     else:
         heading = float(np.rad2deg(sigma_rot))
-    return cov, float(np.hypot(heading, config.sigma_floor_deg)), surface_excess2
+    return cov, float(np.hypot(heading, config.sigma_floor_deg)), surface
 
 
 def _has_contrast(channel: np.ndarray, valid: np.ndarray, min_contrast: float) -> bool:

@@ -29,6 +29,8 @@ neighbours saw keeps theirs (``SurfaceMemory``, kept by the localizer).
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -57,17 +59,17 @@ def homography_uncertainty(
     point_lattice: np.ndarray,
     *,
     forward_lattice_deg: float,
-) -> tuple[np.ndarray, float, float]:
+) -> tuple[np.ndarray, float, Surface]:
     """(2x2 covariance of ``point_lattice`` mapped through the fit, squares^2; one-sigma
-    error of the local grid direction, rad; the floor's unevenness the corners saw, squares^2
-    at the crosshair, part of the covariance), from the inlier corners' residuals.
+    error of the local grid direction, rad; the floor's unevenness the corners saw, part of
+    both), from the inlier corners' residuals.
     ``forward_lattice_deg``: the robot's forward direction in the lattice (the camera looks
     along it, so an uneven floor moves the crosshair along it)."""
     lattice = np.asarray(corners.lattice, dtype=np.float64)
     n = len(lattice)
     dof = 2 * n - 8
     if n < 5 or dof <= 0:
-        return np.eye(2) * 1e-4, 1e-2, 0.0
+        return np.eye(2) * 1e-4, 1e-2, Surface(0.0, 0.0, forward_lattice_deg)
     # per-coordinate pixel noise from the RMS of the 2-D residuals, corrected for the 8 parameters
     sigma_px2 = n * homography.residual_px**2 / dof
     point = np.asarray(point_lattice, dtype=np.float64).reshape(2)
@@ -77,13 +79,13 @@ def homography_uncertainty(
     )
     J = np.column_stack([probe[1] - probe[0], probe[2] - probe[0]]) / 1e-3  # px per square
     if not np.isfinite(J).all() or abs(np.linalg.det(J)) < 1e-9:
-        return np.eye(2) * 1e-4, 1e-2, 0.0
+        return np.eye(2) * 1e-4, 1e-2, Surface(0.0, 0.0, forward_lattice_deg)
     J_inv = np.linalg.inv(J)
     noise = sigma_px2 * (J_inv @ J_inv.T)  # per-corner noise in squares^2 near the crosshair
     centred = lattice - lattice.mean(axis=0)
     S = centred.T @ centred
     if abs(np.linalg.det(S)) < 1e-9:
-        return np.eye(2) * 1e-4, 1e-2, 0.0
+        return np.eye(2) * 1e-4, 1e-2, Surface(0.0, 0.0, forward_lattice_deg)
     S_inv = np.linalg.inv(S)
     d = point - lattice.mean(axis=0)
     leverage = 1.0 / n + float(d @ S_inv @ d)
@@ -92,24 +94,48 @@ def homography_uncertainty(
     scalar = 0.5 * float(np.trace(noise))
     sigma_rot = float(np.sqrt(ROTATION_FACTOR * scalar * (S_inv[0, 0] + S_inv[1, 1]) / 4.0))
     excess_px2 = max(0.0, homography.residual_px**2 - CORNER_NOISE_PX**2)
-    excess2 = excess_px2 * 0.5 * float(np.trace(J_inv @ J_inv.T))  # squares^2
-    if excess2 > 0:  # not a plane: shared by neighbouring points, added whole
-        cov = cov + surface_covariance(excess2, forward_lattice_deg)
-        lever2 = float(np.trace(S)) / n  # mean squared distance of the corners (squares^2)
-        sigma_rot = float(np.hypot(sigma_rot, SURFACE_TURN * np.sqrt(excess2 / lever2)))
-    return cov, sigma_rot, excess2
-
-
-def surface_covariance(excess2: float, forward_lattice_deg: float) -> np.ndarray:
-    """2x2 covariance (squares^2) of the crosshair on a floor uneven by ``excess2`` (squares^2,
-    as ``homography_uncertainty`` measures it): mostly along the robot's forward direction."""
-    a = np.deg2rad(forward_lattice_deg)
-    forward = np.array([np.cos(a), np.sin(a)])
-    sideways = np.array([-forward[1], forward[0]])
-    return excess2 * (
-        SURFACE_FORWARD**2 * np.outer(forward, forward)
-        + SURFACE_SIDEWAYS**2 * np.outer(sideways, sideways)
+    surface = Surface(
+        excess_px2 * 0.5 * float(np.trace(J_inv @ J_inv.T)),
+        float(np.trace(S)) / n,
+        forward_lattice_deg,
     )
+    if surface.excess2 > 0:  # not a plane: shared by neighbouring points, added whole
+        cov = cov + surface.covariance(surface.excess2)
+        sigma_rot = float(np.hypot(sigma_rot, surface.turn_rad(surface.excess2)))
+    return cov, sigma_rot, surface
+
+
+@dataclass(frozen=True)
+class Surface:
+    """How uneven the floor looked to one frame's corners: ``excess2``, squares^2 at the
+    crosshair (0: a plane); ``lever2``, the corners' mean squared distance from their centroid
+    (squares^2); ``forward_lattice_deg``, the robot's forward direction in the lattice.  Its
+    methods say what an unevenness of ``excess2`` adds to this frame's position and grid
+    direction (``SurfaceMemory`` may lend a frame more than its own corners saw)."""
+
+    excess2: float
+    lever2: float
+    forward_lattice_deg: float
+
+    PLANE: ClassVar[Surface]  # nothing measured
+
+    def covariance(self, excess2: float) -> np.ndarray:
+        """2x2 covariance (squares^2) of the crosshair, mostly along the robot's forward
+        direction."""
+        a = np.deg2rad(self.forward_lattice_deg)
+        forward = np.array([np.cos(a), np.sin(a)])
+        sideways = np.array([-forward[1], forward[0]])
+        return excess2 * (
+            SURFACE_FORWARD**2 * np.outer(forward, forward)
+            + SURFACE_SIDEWAYS**2 * np.outer(sideways, sideways)
+        )
+
+    def turn_rad(self, excess2: float) -> float:
+        """One-sigma turn of the local grid direction (rad)."""
+        return SURFACE_TURN * float(np.sqrt(excess2 / self.lever2)) if self.lever2 > 0 else 0.0
+
+
+Surface.PLANE = Surface(0.0, 0.0, 0.0)
 
 
 class SurfaceMemory:

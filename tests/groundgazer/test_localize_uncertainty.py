@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from groundgazer.geometry import wrap_deg
 from groundgazer.localize import Localizer
 from groundgazer.localize.config import LocalizerConfig
 from groundgazer.localize.uncertainty import SurfaceMemory
@@ -34,17 +35,20 @@ def real_fold_frames() -> tuple[Simulator, dict[int, np.ndarray]]:
 
 
 def _worst_z(sim: Simulator, frames: dict[int, np.ndarray], reach_m: float) -> dict[int, float]:
+    """Per frame, the largest |error| / sigma of x, y and heading."""
     localizer = Localizer(sim.rig, sim.floor, config=LocalizerConfig(surface_reach_m=reach_m))
     for k, image in frames.items():
         localizer.process(image, t=sim.truth(k).t, frame=k)
     worst = {}
     for pose in localizer.revised_poses():
         assert pose.x_m is not None and pose.y_m is not None and pose.anchored
-        assert pose.sigma_x_mm is not None and pose.sigma_y_mm is not None
+        assert pose.sigma_x_mm and pose.sigma_y_mm and pose.sigma_theta_deg
+        assert pose.theta_deg is not None
         truth = sim.truth(pose.frame)
         z_x = abs(pose.x_m - truth.x_m) * 1000 / pose.sigma_x_mm
         z_y = abs(pose.y_m - truth.y_m) * 1000 / pose.sigma_y_mm
-        worst[pose.frame] = max(z_x, z_y)
+        z_theta = abs(float(wrap_deg(pose.theta_deg - truth.theta_deg))) / pose.sigma_theta_deg
+        worst[pose.frame] = max(z_x, z_y, z_theta)
     return worst
 
 
@@ -53,7 +57,8 @@ def test_a_frame_whose_corners_miss_the_uneven_mat_keeps_the_sigma_its_neighbour
 ) -> None:
     sim, frames = real_fold_frames
     alone = _worst_z(sim, frames, reach_m=0.0)
-    assert alone[165] > 5.0  # each frame on its own: 1.9 mm off at a sigma of 0.2-0.5 mm
+    # each frame on its own: 1.9 mm off at a sigma of 0.24 / 0.48 mm, 0.2 deg at 0.04 deg
+    assert alone[165] > 5.0
     remembered = _worst_z(sim, frames, reach_m=LocalizerConfig().surface_reach_m)
     assert remembered[165] < 3.5
     assert max(remembered.values()) < 3.5
