@@ -47,6 +47,7 @@ log = logging.getLogger(__name__)
 
 MAX_CONSECUTIVE_LOCALIZER_ERRORS = 10
 MAX_LOCALIZER_DEATHS = 3  # a run whose localizer process dies this often fails
+STARTUP_GRACE_S = 1.0  # a live run's first second: its first frames are caught up on (FrameBacklog)
 
 __all__ = ["ActiveRun", "FrameBacklog", "LocalizerLike", "finish_fields"]
 
@@ -59,28 +60,60 @@ class FrameBacklog:
 
     A frame waits at most ``max_wait_s`` while a newer one is waiting too, and at most
     ``max_frames`` wait at once; older ones are dropped (counted in ``dropped``), so memory
-    and latency stay bounded.  A short stall of the localizer (its first search, a marker
-    read, the machine busy for a moment) therefore loses no frame: it is caught up on, in
-    order, which also keeps tracking on consecutive frames.  Under a load the localizer
-    cannot keep up with, it takes the oldest frame younger than ``max_wait_s``, so the live
-    view lags by at most that much more.  ``max_wait_s`` 0 is a one-slot mailbox: always the
-    newest frame."""
+    and latency stay bounded.  A short stall of the localizer (a marker read, the machine busy
+    for a moment) therefore loses no frame: it is caught up on, in order, which also keeps
+    tracking on consecutive frames.  Under a load the localizer cannot keep up with, it takes
+    the oldest frame younger than ``max_wait_s``, so the live view lags by at most that much
+    more.  ``max_wait_s`` 0 is a one-slot mailbox: always the newest frame.
 
-    def __init__(self, *, max_wait_s: float = 0.1, max_frames: int = BACKLOG_FRAMES) -> None:
-        if max_wait_s < 0 or max_frames < 1:
+    The first ``grace_s`` after the first frame arrives (and after ``restart_grace``: a new
+    localizer process) frames are dropped only beyond ``max_frames``, and a frame that
+    arrives then counts its wait from the grace's end.  A localizer's first frames cost two to
+    four times its usual ones (no prior to search from: corners grown from scratch, markers
+    read; with two runs starting at once, 120-210 ms for the first frame, 20-50 ms for the
+    next, against 0.1 s of wait), so the frames of a run's first moment are caught up on
+    instead of lost."""
+
+    def __init__(
+        self,
+        *,
+        max_wait_s: float = 0.1,
+        max_frames: int = BACKLOG_FRAMES,
+        grace_s: float = STARTUP_GRACE_S,
+    ) -> None:
+        if max_wait_s < 0 or max_frames < 1 or grace_s < 0:
             raise ValueError(
-                f"FrameBacklog: max_wait_s >= 0, max_frames >= 1, got {max_wait_s}, {max_frames}"
+                "FrameBacklog: max_wait_s >= 0, max_frames >= 1, grace_s >= 0, got "
+                f"{max_wait_s}, {max_frames}, {grace_s}"
             )
         self.max_wait_s = max_wait_s
         self.max_frames = max_frames
+        self.grace_s = grace_s if max_wait_s > 0 else 0.0  # a mailbox keeps only the newest
+        self._grace_until: float | None = None  # set by the first frame
         self._cond = threading.Condition()
         self._frames: deque[SourceFrame] = deque()
         self._closed = False
         self.error: BaseException | None = None
         self.dropped = 0
 
+    def stale_at(self, frame: SourceFrame) -> float:
+        """When ``frame`` (arrived, or arriving now) will have waited too long, while a newer
+        one waits (``time.monotonic()``)."""
+        grace_until = self._grace_until
+        if grace_until is None:
+            grace_until = frame.arrived + self.grace_s
+        return max(frame.arrived, grace_until) + self.max_wait_s
+
+    def restart_grace(self) -> None:
+        """A moment of slow frames is coming (a new localizer process): from now, as at the
+        start."""
+        with self._cond:
+            self._grace_until = time.monotonic() + self.grace_s
+
     def put(self, frame: SourceFrame) -> None:
         with self._cond:
+            if self._grace_until is None:
+                self._grace_until = frame.arrived + self.grace_s
             self._frames.append(frame)
             while len(self._frames) > self.max_frames:
                 self._frames.popleft()
@@ -107,8 +140,8 @@ class FrameBacklog:
                 self._cond.wait()
             if not self._frames:
                 return None
-            stale = time.monotonic() - self.max_wait_s
-            while len(self._frames) > 1 and self._frames[0].arrived < stale:
+            now = time.monotonic()
+            while len(self._frames) > 1 and self.stale_at(self._frames[0]) < now:
                 self._frames.popleft()
                 self.dropped += 1
             return self._frames.popleft()
@@ -216,7 +249,7 @@ class ActiveRun:
         try:
             for frame in self.source.frames():
                 # (a frame left encoded: its decode starts now)
-                self.localizer.prefetch(frame, wait_s=self.backlog.max_wait_s)
+                self.localizer.prefetch(frame, wait_s=self.backlog.stale_at(frame) - frame.arrived)
                 self.backlog.put(frame)
                 if self._stop.is_set():
                     break
@@ -345,6 +378,8 @@ class ActiveRun:
             frame,
         )
         self.localizer.reset()
+        if self.backlog is not None:
+            self.backlog.restart_grace()  # the new process's first frames are slow again
 
     def _undecodable(self, frame: SourceFrame) -> None:
         """A frame left encoded (pushed) whose header was fine but whose data the localizer's

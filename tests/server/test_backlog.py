@@ -8,6 +8,7 @@ import time
 
 import cv2
 import numpy as np
+import pytest
 
 from groundgazer.sources import SourceFrame
 from server.active_run import FrameBacklog
@@ -28,7 +29,7 @@ def test_frames_are_taken_oldest_first_and_none_is_dropped_within_the_wait() -> 
 
 
 def test_frames_that_waited_too_long_are_dropped_while_newer_ones_wait() -> None:
-    backlog = FrameBacklog(max_wait_s=0.25, max_frames=8)
+    backlog = FrameBacklog(max_wait_s=0.25, max_frames=8, grace_s=0.0)
     now = time.monotonic()
     backlog.put(frame(0, now - 0.5))
     backlog.put(frame(1, now - 0.4))
@@ -50,6 +51,33 @@ def test_at_most_max_frames_wait_and_a_zero_wait_keeps_only_the_newest() -> None
     for k in range(4):
         newest.put(frame(k, now - 1.0 + 0.1 * k))
     assert newest.get().index == 3 and newest.dropped == 3
+
+
+def test_the_first_second_s_frames_are_caught_up_on_and_only_max_frames_wait() -> None:
+    backlog = FrameBacklog(max_wait_s=0.1, max_frames=8, grace_s=1.0)
+    now = time.monotonic()
+    for k in range(5):  # the first frames, while the first one was localized for 0.2 s
+        backlog.put(frame(k, now - 0.2 + 0.033 * k))
+    assert [backlog.get().index for _ in range(5)] == [0, 1, 2, 3, 4]
+    assert backlog.dropped == 0
+    for k in range(5, 15):  # more than may wait: the oldest go, as always
+        backlog.put(frame(k, now))
+    assert backlog.dropped == 2 and backlog.get().index == 7
+    # a frame arriving in the grace counts its wait from the grace's end
+    assert backlog.stale_at(frame(20, now)) == pytest.approx(now - 0.2 + 1.0 + 0.1)
+    # once it is over, the wait counts from a frame's arrival again
+    late = FrameBacklog(max_wait_s=0.1, max_frames=8, grace_s=1.0)
+    late.put(frame(0, now - 3.0))
+    late.get()
+    late.put(frame(1, now - 0.5))
+    late.put(frame(2, now))
+    assert late.get().index == 2 and late.dropped == 1
+    late.restart_grace()  # a new localizer process: its first frames are slow again
+    late.put(frame(3, now - 0.5))
+    late.put(frame(4, now))
+    assert late.get().index == 3 and late.dropped == 1
+    # a mailbox (no wait) has no grace: always the newest frame
+    assert FrameBacklog(max_wait_s=0.0).grace_s == 0.0
 
 
 def test_a_closed_backlog_hands_on_what_waits_then_none_and_discard_counts() -> None:
