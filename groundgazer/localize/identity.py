@@ -232,7 +232,11 @@ def align_to_marker(
     marker = detection.marker
     if marker is None or detection.square is None:
         return None
-    normalized = camera.undistort_normalized(detection.corners_px)
+    normalized = (
+        detection.corners_normalized
+        if detection.corners_normalized is not None
+        else camera.undistort_normalized(detection.corners_px)
+    )
     if not np.isfinite(normalized).all():
         return None
     corners = apply_homography(H_lattice_normalized, normalized)

@@ -35,6 +35,9 @@ class MarkerDetection:
     bottom-right, bottom-left corners in the marker's own orientation (its top
     edge is the one facing ``marker.up_deg`` on the floor).  ``square`` is the
     floor square the payload names (None if the floor map does not know it).
+    ``corners_normalized`` (4,2): the same corners in undistorted normalized camera
+    coordinates, when they were found in a top-down window (exact there: no undistortion
+    needed); None otherwise.
     """
 
     payload: str
@@ -42,12 +45,16 @@ class MarkerDetection:
     corners_px: np.ndarray
     square: tuple[int, int] | None
     marker: Marker | None = None
+    corners_normalized: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         corners = np.asarray(self.corners_px, dtype=np.float64)
         if corners.shape != (4, 2):
             raise ValueError(f"MarkerDetection.corners_px: expected (4,2), got {corners.shape}")
         object.__setattr__(self, "corners_px", corners)
+        if self.corners_normalized is not None:
+            normalized = np.asarray(self.corners_normalized, dtype=np.float64).reshape(4, 2)
+            object.__setattr__(self, "corners_normalized", normalized)
 
     @property
     def centre_px(self) -> np.ndarray:
@@ -70,26 +77,38 @@ def detect_markers(
     gray = marker_gray(image)
     view = window.sample(gray) if window is not None else gray
     present = {m.kind for m in floor.markers} or {DEFAULT_KIND}
+    found = [
+        (name, payload, np.asarray(corners_view, dtype=np.float64).reshape(4, 2))
+        for name, kind in KINDS.items()
+        if name in present
+        for payload, corners_view in kind.detect(view, [m for m in floor.markers if m.kind == name])
+    ]
+    if not found:
+        return []
+    views = np.concatenate([corners for _, _, corners in found])
+    normalized: np.ndarray | None = None
+    if window is not None and rig is not None:  # every marker's corners mapped at once
+        normalized = rig.require_topdown().normalized_from_robot(window.robot_from_window(views))
+        pixels = rig.camera.distort_normalized(normalized)
+    else:
+        pixels = views
     by_payload = floor.marker_by_payload()
     detections = []
-    for name, kind in KINDS.items():
-        if name not in present:
+    for k, (name, payload, _) in enumerate(found):
+        corners_px = pixels[4 * k : 4 * k + 4]
+        if not np.isfinite(corners_px).all():
             continue
-        for payload, corners_view in kind.detect(
-            view, [m for m in floor.markers if m.kind == name]
-        ):
-            if window is not None and rig is not None:
-                corners_px = rig.pixels_from_robot(window.robot_from_window(corners_view))
-            else:
-                corners_px = corners_view
-            if not np.isfinite(corners_px).all():
-                continue
-            marker = by_payload.get(payload)
-            if marker is not None and marker.kind != name:
-                marker = None
-            detections.append(
-                MarkerDetection(
-                    payload, name, corners_px, marker.square if marker else None, marker
-                )
+        marker = by_payload.get(payload)
+        if marker is not None and marker.kind != name:
+            marker = None
+        detections.append(
+            MarkerDetection(
+                payload,
+                name,
+                corners_px,
+                marker.square if marker else None,
+                marker,
+                None if normalized is None else normalized[4 * k : 4 * k + 4],
             )
+        )
     return detections

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -98,6 +99,21 @@ def test_markers_decode_to_their_square_and_orientation() -> None:
             floor=sim.floor,
         )
         assert alignment is not None
+        # found in the top-down window, a marker's corners come in normalized coordinates too,
+        # so aligning needs no undistortion; they are the raw pixels' own, and align alike
+        assert detection.corners_normalized is not None
+        assert np.allclose(
+            detection.corners_normalized,
+            sim.rig.camera.undistort_normalized(detection.corners_px),
+            atol=1e-7,
+        )
+        from_pixels = replace(detection, corners_normalized=None)
+        assert alignment == align_to_marker(
+            from_pixels,
+            H_lattice_normalized=m.homography.H_lattice_normalized,
+            camera=sim.rig.camera,
+            floor=sim.floor,
+        )
         world = alignment.world_from_lattice(m.centre_lattice[None], sim.floor.square_size_m)[0]
         assert np.linalg.norm(world - [truth.pose.x_m, truth.pose.y_m]) < 1e-4
         heading = alignment.heading_deg(m.heading_lattice_deg)
