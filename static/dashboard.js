@@ -271,16 +271,11 @@ async function reloadHistory() {
   // Keep live poses newer than the reloaded history.
   const tail = [];
   for (let i = 0; i < store.length; i++) {
-    if (store.frame[i] > fresh.lastFrame) tail.push(rowAt(store, i));
+    if (store.frame[i] > fresh.lastFrame) tail.push(store.row(i));
   }
   fresh.upsert(tail);
   store.adopt(fresh);
   redraw();
-}
-
-function rowAt(s, i) {
-  const num = (v) => (Number.isNaN(v) ? null : v);
-  return { frame: s.frame[i], t: s.t[i], x_m: num(s.x[i]), y_m: num(s.y[i]), theta_deg: num(s.theta[i]), status: s.statusName(i), anchored: !!s.anchored[i] };
 }
 
 function handleMessage(msg) {

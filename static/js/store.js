@@ -17,6 +17,22 @@ export const GAP_S = 1.0; // no pose for longer than this: the line breaks
 export const JUMP_M = 0.3; // a step longer than this ...
 export const JUMP_MPS = 3.0; // ... at more than this speed is a restart, not motion: the line breaks
 
+// Every column of a row, with its typed array: the one list that allocating, inserting and
+// adopting walk, so that no column is left behind (sigmas and reasons once were).
+const COLUMNS = [
+  ["frame", Int32Array],
+  ["t", Float64Array],
+  ["x", Float64Array],
+  ["y", Float64Array],
+  ["theta", Float64Array],
+  ["status", Uint8Array],
+  ["anchored", Uint8Array],
+  ["sigmaX", Float64Array], // one-sigma errors, mm / deg (NaN: none)
+  ["sigmaY", Float64Array],
+  ["sigmaTheta", Float64Array],
+  ["reason", Uint8Array],
+];
+
 export class PoseStore {
   constructor(capacity = 1024) {
     this.length = 0;
@@ -31,17 +47,7 @@ export class PoseStore {
       if (prev) next.set(prev.subarray(0, this.length));
       return next;
     };
-    this.frame = grow(Int32Array, old && this.frame);
-    this.t = grow(Float64Array, old && this.t);
-    this.x = grow(Float64Array, old && this.x);
-    this.y = grow(Float64Array, old && this.y);
-    this.theta = grow(Float64Array, old && this.theta);
-    this.status = grow(Uint8Array, old && this.status);
-    this.anchored = grow(Uint8Array, old && this.anchored);
-    this.sigmaX = grow(Float64Array, old && this.sigmaX); // one-sigma errors, mm / deg (NaN: none)
-    this.sigmaY = grow(Float64Array, old && this.sigmaY);
-    this.sigmaTheta = grow(Float64Array, old && this.sigmaTheta);
-    this.reason = grow(Uint8Array, old && this.reason);
+    for (const [name, Type] of COLUMNS) this[name] = grow(Type, old && this[name]);
     this.capacity = capacity;
   }
 
@@ -81,6 +87,16 @@ export class PoseStore {
 
   reasonName(i) { return REASONS[this.reason[i]] || ""; }
 
+  /** Row i as a pose object with the CSV fields (what ``upsert`` takes). */
+  row(i) {
+    const num = (v) => (Number.isNaN(v) ? null : v);
+    return {
+      frame: this.frame[i], t: this.t[i], x_m: num(this.x[i]), y_m: num(this.y[i]), theta_deg: num(this.theta[i]),
+      status: this.statusName(i), anchored: !!this.anchored[i], sigma_x_mm: num(this.sigmaX[i]),
+      sigma_y_mm: num(this.sigmaY[i]), sigma_theta_deg: num(this.sigmaTheta[i]), reason: this.reasonName(i),
+    };
+  }
+
   /** Add or replace poses (objects with the CSV fields); appending in frame order is O(1) each. */
   upsert(poses) {
     if (!poses.length) return;
@@ -95,9 +111,7 @@ export class PoseStore {
       const i = this.find(p.frame);
       if (i >= 0) { this._write(i, p); continue; }
       const at = -i - 1; // rare: a late row in the middle
-      for (const col of [this.frame, this.t, this.x, this.y, this.theta, this.status, this.anchored]) {
-        col.copyWithin(at + 1, at, this.length);
-      }
+      for (const [name] of COLUMNS) this[name].copyWithin(at + 1, at, this.length);
       this._write(at, p);
       this.length++;
     }
@@ -106,7 +120,9 @@ export class PoseStore {
 
   /** Take over another store's rows (a reloaded history) without changing identity. */
   adopt(other) {
-    for (const key of ["frame", "t", "x", "y", "theta", "status", "anchored", "capacity", "length"]) this[key] = other[key];
+    for (const [name] of COLUMNS) this[name] = other[name];
+    this.capacity = other.capacity;
+    this.length = other.length;
     this.version++;
   }
 

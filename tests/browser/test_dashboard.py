@@ -173,3 +173,55 @@ def test_several_tabs_follow_the_same_run(live_server, browser):
             tab.wait_for_function(f"window.gg.store.length > {count} + 5", timeout=15_000)
     finally:
         context.close()
+
+
+def test_a_stored_run_s_sigmas_and_reasons_reach_the_page_past_its_first_thousand_rows(
+    make_live_server, page
+):
+    """The history arrives in pages into a store that grows; every column must come along (the
+    sigmas and reasons once stayed in the first 1,024 rows, and the tiles then showed none)."""
+    from groundgazer.floor import default_floor
+    from groundgazer.poses import Pose, PoseReason, PoseStatus
+    from server.models import utc_now
+    from server.testing import small_rig
+    from tests.server.seeding import store_finished_run
+
+    server = make_live_server(viser_enabled=False)
+    n = 5000
+    poses = [
+        Pose(
+            k,
+            k / 8.33,
+            1.0 + 0.0002 * k,
+            1.5,
+            0.0,
+            PoseStatus.PREDICTED if k % 7 == 0 else PoseStatus.TRACKED,
+            sigma_x_mm=0.01 + k * 1e-5,
+            sigma_y_mm=0.02,
+            sigma_theta_deg=0.003,
+            reason=PoseReason.NO_LASER if k % 7 == 0 else PoseReason.NONE,
+        )
+        for k in range(n)
+    ]
+    run_id = store_finished_run(
+        server.settings,
+        server.engine,
+        rig=small_rig(),
+        floor=default_floor(),
+        poses=poses,
+        source="recorded-drive.mp4",
+        name="with sigmas",
+        source_fps=8.33,
+        stopped_at=utc_now(),
+    )
+    open_dashboard(page, server.url, run_id=run_id)
+    page.wait_for_function(
+        f"window.gg.store.length === {n} && !window.gg.state.loading", timeout=30_000
+    )
+    sigmas = page.evaluate("Array.from(window.gg.store.sigmaX.subarray(0, window.gg.store.length))")
+    assert sigmas == pytest.approx([p.sigma_x_mm for p in poses])
+    reasons = page.evaluate(
+        "Array.from({length: window.gg.store.length}, (_, i) => window.gg.store.reasonName(i))"
+    )
+    assert reasons == [str(p.reason) for p in poses]
+    assert page.text_content("#v-sigma-x") == f"mm ± {poses[-1].sigma_x_mm:.3f}"
