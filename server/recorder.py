@@ -28,7 +28,7 @@ from sqlmodel import Session
 
 from groundgazer.floor import FloorMap
 from groundgazer.geometry import SE2
-from groundgazer.poses import Pose
+from groundgazer.poses import POSE_FIELDS, FieldKind, Pose
 from server import crud
 from server.models import FrameRecord, Run
 from server.params import MAX_FRAME, MAX_TIME_S
@@ -268,6 +268,10 @@ def _op_frame(op: tuple[str, Any]) -> int | None:
     return None
 
 
+# the pose's optional numbers (x, y, theta, the sigmas): from the one list of its fields
+OPTIONAL_FLOATS = tuple(f.name for f in POSE_FIELDS if f.kind is FieldKind.FLOAT and f.nullable)
+
+
 def storable(pose: Pose) -> Pose:
     """``pose`` as the database can hold it: ValueError if its frame or time cannot be stored
     (NOT NULL columns), non-finite optional values (x, y, theta, sigmas) as missing."""
@@ -279,7 +283,7 @@ def storable(pose: Pose) -> Pose:
         raise ValueError(f"t = {pose.t!r} is outside +-{MAX_TIME_S:g} s")
     optional: dict[str, Any] = {
         name: None
-        for name in ("x_m", "y_m", "theta_deg", "sigma_x_mm", "sigma_y_mm", "sigma_theta_deg")
+        for name in OPTIONAL_FLOATS
         if (value := getattr(pose, name)) is not None and not math.isfinite(value)
     }
     if not optional:
