@@ -180,11 +180,8 @@ def test_a_stored_run_s_sigmas_and_reasons_reach_the_page_past_its_first_thousan
 ):
     """The history arrives in pages into a store that grows; every column must come along (the
     sigmas and reasons once stayed in the first 1,024 rows, and the tiles then showed none)."""
-    from groundgazer.floor import default_floor
     from groundgazer.poses import Pose, PoseReason, PoseStatus
-    from server.models import utc_now
-    from server.testing import small_rig
-    from tests.server.seeding import store_finished_run
+    from tests.server.seeding import store_recorded_drive
 
     server = make_live_server(viser_enabled=False)
     n = 5000
@@ -203,17 +200,7 @@ def test_a_stored_run_s_sigmas_and_reasons_reach_the_page_past_its_first_thousan
         )
         for k in range(n)
     ]
-    run_id = store_finished_run(
-        server.settings,
-        server.engine,
-        rig=small_rig(),
-        floor=default_floor(),
-        poses=poses,
-        source="recorded-drive.mp4",
-        name="with sigmas",
-        source_fps=8.33,
-        stopped_at=utc_now(),
-    )
+    run_id = store_recorded_drive(server.settings, server.engine, poses, name="with sigmas")
     open_dashboard(page, server.url, run_id=run_id)
     page.wait_for_function(
         f"window.gg.store.length === {n} && !window.gg.state.loading", timeout=30_000

@@ -8,10 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from groundgazer.floor import default_floor
 from groundgazer.poses import Pose, PoseStatus
-from server.testing import small_rig
-from tests.server.seeding import store_finished_run
+from tests.server.seeding import store_recorded_drive
 
 pytestmark = pytest.mark.browser
 
@@ -41,19 +39,7 @@ def long_drive(n: int, *, seed: int = 7) -> list[Pose]:
 
 
 def insert_finished_run(server, poses: list[Pose]) -> int:
-    from server.models import utc_now
-
-    return store_finished_run(
-        server.settings,
-        server.engine,
-        rig=small_rig(),
-        floor=default_floor(),
-        poses=poses,
-        source="recorded-drive.mp4",
-        name="three hours",
-        source_fps=FPS,
-        stopped_at=utc_now(),
-    )
+    return store_recorded_drive(server.settings, server.engine, poses, name="three hours")
 
 
 LONG_TASKS = """

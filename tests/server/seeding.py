@@ -100,6 +100,25 @@ def store_finished_run(
     return run_id
 
 
+def store_recorded_drive(settings: Settings, engine, poses: Sequence[Pose], *, name: str) -> int:
+    """``poses`` as a finished run of a recorded drive at the paper's camera rate, on the small
+    test rig and the default floor (a browser test's stored history)."""
+    from server.models import utc_now
+    from server.testing import small_rig
+
+    return store_finished_run(
+        settings,
+        engine,
+        rig=small_rig(),
+        floor=default_floor(),
+        poses=poses,
+        source="recorded-drive.mp4",
+        name=name,
+        source_fps=25.0 / 3.0,
+        stopped_at=utc_now(),
+    )
+
+
 def estimate_from(
     truth: Pose, error: tuple[float, float, float], *, floor: FloorMap | None = None
 ) -> Pose:
