@@ -39,7 +39,12 @@ from groundgazer.localize.identity import (
     vote_alignment,
 )
 from groundgazer.localize.markers import MarkerDetection, detect_markers
-from groundgazer.localize.measure import FrameMeasurement, RigRegions, measure_frame
+from groundgazer.localize.measure import (
+    FrameMeasurement,
+    RigRegions,
+    measure_frame,
+    uses_laser_heading,
+)
 from groundgazer.localize.motion import MotionLimits
 from groundgazer.localize.regions import OutsideRegion
 from groundgazer.localize.result import FrameResult
@@ -246,7 +251,7 @@ class Localizer:
         )
         if extra2 > 0:  # recent frames nearby saw a less even floor than this one's corners
             cov = cov + m.surface.covariance(extra2)
-            if self.config.heading_source == "chessboard":
+            if not uses_laser_heading(self.config, m.crosshair):
                 sigma_deg = float(np.hypot(sigma_deg, np.rad2deg(m.surface.turn_rad(extra2))))
         R = placed.alignment.rotation
         cov_world_mm2 = R @ cov @ R.T * (1000 * s) ** 2

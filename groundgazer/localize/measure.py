@@ -302,7 +302,7 @@ def measure_frame(
     if centre is not None and not np.isfinite(centre).all():
         centre, source = None, "none"
     heading_laser = fit.heading_lattice_deg if fit is not None else None
-    use_laser_heading = config.heading_source == "laser" and fit is not None
+    use_laser_heading = uses_laser_heading(config, fit)
     heading = heading_laser if use_laser_heading else heading_chessboard
     cov = sigma_heading = None
     surface = Surface.PLANE
@@ -338,6 +338,12 @@ def measure_frame(
         marker_mask=sheets,
         timings_ms=timings,
     )
+
+
+def uses_laser_heading(config: LocalizerConfig, fit: CrosshairFit | None) -> bool:
+    """The pose's heading is the laser arms' (configured, and the arms were fitted); else the
+    chessboard's, whose sigma holds the floor's unevenness."""
+    return config.heading_source == "laser" and fit is not None
 
 
 def _uncertainty(
